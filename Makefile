@@ -1,0 +1,26 @@
+PY ?= python
+
+.PHONY: install test test-all bench report preview clean
+
+install:  ## torch/torchvision pinned to releases this machine has on disk
+	$(PY) -m pip install "torch==2.14.1" "torchvision==0.29.1"
+	$(PY) -m pip install -e ".[dev]"
+
+test:  ## fast tests plus smoke-profile end-to-end runs (what CI runs)
+	$(PY) -m pytest -q
+
+test-all:  ## everything, including the slow end-to-end tests
+	$(PY) -m pytest -q -m "slow or not slow"
+
+bench:  ## performance benchmarks -> reports/performance.md
+	$(PY) -m benchmarks
+
+report:
+	@echo "make report: not built yet (the sweep/tracking/report issue builds it)"; exit 1
+
+preview:  ## contact sheet of every world preset -> reports/preview_<preset>.png
+	for p in nuscenes_boston nuscenes_singapore argoverse waymo web; do \
+		$(PY) -m selfd.world.preview preset=$$p out=reports/preview_$$p.png || exit 1; done
+
+clean:
+	rm -rf cache data .pytest_cache

@@ -1,0 +1,1 @@
+"""Performance benchmarks (not tests): `make bench` runs every benchmarks/bench_*.py."""

@@ -1,0 +1,65 @@
+"""Tiny `key=value` command lines for the non-Hydra tools (preview, prepare).
+
+Only `selfd.sweep` uses Hydra; the single-purpose tools parse `key=value` into a dataclass so
+they stay importable and testable without a config system.
+"""
+from __future__ import annotations
+
+import dataclasses
+import sys
+import typing
+from typing import Callable, TypeVar
+
+from selfd.errors import SelfdError
+
+T = TypeVar("T")
+
+
+def _convert(text: str, typ, key: str):
+    if typ is bool:
+        if text.lower() not in ("true", "false", "1", "0", "yes", "no"):
+            raise SelfdError(f"{key}={text}: expected true or false")
+        return text.lower() in ("true", "1", "yes")
+    if typing.get_origin(typ) is tuple:  # e.g. size=200x112
+        parts = text.lower().replace(",", "x").split("x")
+        try:
+            return tuple(int(p) for p in parts)
+        except ValueError:
+            raise SelfdError(f"{key}={text}: expected integers like 200x112") from None
+    if typing.get_origin(typ) in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        typ = next(a for a in typing.get_args(typ) if a is not type(None))
+        return None if text.lower() == "none" else _convert(text, typ, key)
+    try:
+        return typ(text)
+    except ValueError:
+        raise SelfdError(f"{key}={text}: expected {typ.__name__}") from None
+
+
+def parse(cls: type[T], argv: list[str]) -> T:
+    """`["a=1", "b=x"]` -> cls(a=1, b="x"); unknown keys and malformed items are errors."""
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    values = {}
+    for item in argv:
+        key, sep, text = item.partition("=")
+        if not sep:
+            raise SelfdError(f"argument {item!r}: expected key=value")
+        if key not in names:
+            raise SelfdError(f"unknown option {key!r}; known: {', '.join(sorted(names))}")
+        values[key] = _convert(text, hints[key], key)
+    try:
+        return cls(**values)
+    except TypeError as exc:
+        raise SelfdError(str(exc)) from None
+
+
+def run(main: Callable[[list[str]], object]) -> None:
+    """Run a CLI main; a SelfdError becomes one `error:` line on stderr and exit status 2."""
+    try:
+        main(sys.argv[1:])
+    except SelfdError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)
