@@ -1,0 +1,197 @@
+"""Render a world preset into Samples: scenes of expert driving, each with its own town,
+conditions and (for web video) camera rig, sampled at the preset's key-frame rate.
+
+Waypoints are the expert's actual future positions in the current ego frame; the command is
+the route planner's; agents are every other vehicle (moving and parked) at the waypoint times.
+"""
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from multiprocessing import get_context
+from typing import Iterator
+
+import numpy as np
+from tqdm import tqdm
+
+from selfd.data.schema import DT, K, Sample, to_ego_frame
+from selfd.errors import SelfdError
+from selfd.world.appearance import Appearance, get_palette, paint_boxes, random_appearance
+from selfd.world.camera import Camera
+from selfd.world.presets import Preset, get_preset
+from selfd.world.render import Renderer
+from selfd.world.scene import VEHICLE, Boxes
+from selfd.world.town import Town, TownConfig, make_town
+from selfd.world.traffic import DriverProfile, Episode, simulate
+
+SPLITS = ("train", "val")
+WARMUP_S = 2.0  # skip the ego's start from standstill
+AGENT_RANGE = 60.0  # metres: agents farther than this at every future step are dropped
+SIM_DT = 0.1
+
+
+@dataclass(frozen=True)
+class SplitSpec:
+    preset: str
+    split: str = "train"
+    samples: int = 1000
+    image_size: tuple[int, int] = (200, 112)  # W, H
+    seed: int = 0
+
+    def check(self) -> Preset:
+        preset = get_preset(self.preset)
+        if self.split not in SPLITS:
+            raise SelfdError(f"unknown split {self.split!r} for preset {self.preset}; known: {SPLITS}")
+        if self.samples < 1:
+            raise SelfdError(f"samples must be >= 1, got {self.samples}")
+        if min(self.image_size) < 16:
+            raise SelfdError(f"image size {self.image_size} too small (need >= 16 x 16)")
+        return preset
+
+    @property
+    def frames_per_scene(self) -> int:
+        p = get_preset(self.preset)
+        return int(p.scene_seconds * p.sample_hz)
+
+    @property
+    def scenes(self) -> int:
+        return -(-self.samples // self.frames_per_scene)
+
+
+def stable_seed(*parts) -> int:
+    """A seed from names and numbers that does not depend on Python's hash salt."""
+    return int.from_bytes(hashlib.sha256(repr(parts).encode()).digest()[:8], "little")
+
+
+def town_config(preset: Preset, seed: int) -> TownConfig:
+    rng = np.random.default_rng(seed)
+    style = preset.town_style if preset.town_style != "random" else str(rng.choice(["grid", "irregular"]))
+    side = preset.handedness if preset.handedness != "random" else str(rng.choice(["right", "left"]))
+    return TownConfig(seed=seed, style=style, handedness=side, blocks=(4, 4))
+
+
+def make_split_town(spec: SplitSpec, index: int) -> Town:
+    preset = get_preset(spec.preset)
+    return make_town(town_config(preset, stable_seed(spec.preset, spec.split, index, spec.seed)))
+
+
+def simulate_scene(spec: SplitSpec, scene: int, town: Town) -> tuple[Episode, np.random.Generator]:
+    preset = get_preset(spec.preset)
+    rng = np.random.default_rng(stable_seed(spec.preset, spec.split, "scene", scene, spec.seed))
+    profile = DriverProfile(cruise=float(rng.uniform(*preset.cruise_speed)))
+    n_traffic = int(rng.integers(preset.traffic[0], preset.traffic[1] + 1))
+    seconds = WARMUP_S + preset.scene_seconds + K * DT + SIM_DT
+    return simulate(town, profile, seconds, n_traffic, rng, dt=SIM_DT), rng
+
+
+def frame_steps(preset: Preset, fps: float | None = None) -> np.ndarray:
+    """Simulation step of every sampled frame of a scene."""
+    hz = fps or preset.sample_hz
+    times = WARMUP_S + np.arange(int(round(preset.scene_seconds * hz))) / hz
+    return np.round(times / SIM_DT).astype(int)
+
+
+def moving_boxes(ep: Episode, step: int) -> Boxes:
+    o = ep.others[step]
+    size = np.column_stack([o[:, 3], o[:, 4], ep.others_height]).astype(np.float32)
+    return Boxes(o[:, :2].astype(np.float32), o[:, 2].astype(np.float32), size,
+                 np.full(len(o), VEHICLE, np.int8), ep.others_color.astype(np.uint8))
+
+
+def future_agents(ep: Episode, step: int, parked: Boxes) -> np.ndarray:
+    """Other vehicles' boxes (K x N x 5) at the waypoint times, in the frame's ego frame."""
+    pose = tuple(ep.ego[step, :3])
+    stride = int(round(DT / SIM_DT))
+    moving = ep.others[step + stride * np.arange(1, K + 1)]  # K x N x 5
+    still = np.concatenate([parked.xy, parked.yaw[:, None], parked.size[:, :2]], 1)
+    boxes = np.concatenate([moving, np.broadcast_to(still, (K, *still.shape))], 1).astype(np.float64)
+    boxes[..., :2] = to_ego_frame(boxes[..., :2], pose)
+    boxes[..., 2] -= pose[2]
+    near = (np.hypot(boxes[..., 0], boxes[..., 1]) < AGENT_RANGE).any(0)
+    return boxes[:, near].astype(np.float32)
+
+
+def waypoints(ep: Episode, step: int) -> np.ndarray:
+    stride = int(round(DT / SIM_DT))
+    future = ep.ego[step + stride * np.arange(1, K + 1), :2]
+    return to_ego_frame(future, tuple(ep.ego[step, :3])).astype(np.float32)
+
+
+@dataclass
+class SceneView:
+    """Everything needed to render one scene's frames."""
+
+    town: Town
+    episode: Episode
+    appearance: Appearance
+    camera: Camera
+    renderer: Renderer
+    static: Boxes  # the town's boxes painted in the city palette
+    rng: np.random.Generator  # draws rain and sensor noise, frame by frame
+
+    def frame(self, step: int) -> np.ndarray:
+        boxes = Boxes.concat([self.static, moving_boxes(self.episode, step)])
+        return self.renderer.render(tuple(self.episode.ego[step, :3]), boxes, self.town.lights,
+                                    self.appearance, self.rng)
+
+
+def setup_scene(spec: SplitSpec, scene: int) -> SceneView:
+    """Town, expert episode, conditions and camera of one scene (deterministic)."""
+    preset = get_preset(spec.preset)
+    towns = scene + 1 if preset.towns is None else max(1, preset.towns // (1 + (spec.split == "val")))
+    town = make_split_town(spec, scene % towns)
+    ep, rng = simulate_scene(spec, scene, town)
+    palette = get_palette(preset.city, rng)
+    app = random_appearance(rng, time_probs=preset.time_probs, weather_probs=preset.weather_probs,
+                            palette=palette)
+    camera = preset.rig.sample(rng, *spec.image_size)
+    renderer = Renderer(camera, town.ground, seed=int(rng.integers(2**31)))
+    return SceneView(town, ep, app, camera, renderer, paint_boxes(town.boxes, palette, rng), rng)
+
+
+def render_scene(spec: SplitSpec, scene: int) -> list[Sample]:
+    """All samples of one scene at the preset's key-frame rate."""
+    preset = get_preset(spec.preset)
+    view = setup_scene(spec, scene)
+    ep, app = view.episode, view.appearance
+    meta = dict(dataset=spec.preset, split=spec.split, scene=f"{spec.preset}-{spec.split}-{scene:05d}",
+                city=preset.city, time_of_day=app.time_of_day, weather=app.weather)
+    return [Sample(view.frame(step), float(ep.ego[step, 3]), int(ep.command[step]),
+                   waypoints(ep, step) if preset.labelled else None,
+                   dict(meta, frame=j, timestamp=float(ep.t[step]), labelled=preset.labelled),
+                   future_agents(ep, step, view.town.parked))
+            for j, step in enumerate(frame_steps(preset))]
+
+
+def _render_star(args: tuple[SplitSpec, int]) -> list[Sample]:
+    return render_scene(*args)
+
+
+def iter_samples(spec: SplitSpec, workers: int = 1) -> Iterator[Sample]:
+    """Samples of a split in scene order (identical for any number of workers)."""
+    spec.check()
+    jobs = [(spec, s) for s in range(spec.scenes)]
+    bar = tqdm(total=spec.samples, desc=f"render {spec.preset}/{spec.split}", unit="frame", disable=None)
+    emitted = 0
+    with get_context("fork").Pool(workers) if workers > 1 else _Serial() as pool:
+        for samples in pool.imap(_render_star, jobs):
+            for s in samples[: spec.samples - emitted]:
+                emitted += 1
+                bar.update()
+                yield s
+    bar.close()
+
+
+class _Serial:
+    """Pool stand-in for workers=1 (no processes: easier to debug and profile)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    @staticmethod
+    def imap(fn, jobs):
+        return map(fn, jobs)
+

@@ -1,0 +1,112 @@
+"""The embedded world as a data source: labels are the expert's truth, presets differ, the
+prepare CLI is deterministic, atomic and fails in one line."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from selfd.data.schema import DT, FORWARD, K, LEFT, RIGHT, to_ego_frame
+from selfd.data.store import Store
+from selfd.world.generate import SIM_DT, SplitSpec, frame_steps, render_scene, setup_scene, town_config
+from selfd.world.presets import PRESETS, get_preset
+
+SMALL = (64, 36)
+
+
+def prepare(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "selfd.data.prepare", *args],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_waypoints_are_the_experts_future_path():
+    spec = SplitSpec("nuscenes_boston", samples=40, image_size=SMALL)
+    samples, view = render_scene(spec, 1), setup_scene(spec, 1)
+    ep, steps = view.episode, frame_steps(get_preset("nuscenes_boston"))
+    stride = int(round(DT / SIM_DT))
+    for sample, step in zip(samples[::7], steps[::7]):
+        truth = to_ego_frame(ep.ego[step + stride * np.arange(1, K + 1), :2], tuple(ep.ego[step, :3]))
+        np.testing.assert_allclose(sample.waypoints, truth, atol=1e-4)
+        assert sample.speed == pytest.approx(ep.ego[step, 3], abs=1e-5)
+        assert sample.command == ep.command[step]
+
+
+def test_commands_match_the_turn_then_made():
+    spec = SplitSpec("nuscenes_singapore", samples=400, image_size=SMALL)
+    samples = [s for scene in range(10) for s in render_scene(spec, scene)]
+    final_y = {c: [s.waypoints[-1, 1] for s in samples if s.command == c] for c in (LEFT, FORWARD, RIGHT)}
+    assert len(final_y[LEFT]) >= 5 and len(final_y[RIGHT]) >= 5
+    assert np.mean(final_y[LEFT]) > 1.0 > np.mean(final_y[FORWARD]) > -1.0 > np.mean(final_y[RIGHT])
+
+
+def test_agents_are_other_vehicles_in_the_ego_frame():
+    spec = SplitSpec("waymo", samples=40, image_size=SMALL)
+    sample = render_scene(spec, 0)[10]
+    assert sample.agents.ndim == 3 and sample.agents.shape[0] == K and sample.agents.shape[2] == 5
+    d = np.hypot(sample.agents[0, :, 0], sample.agents[0, :, 1])
+    assert d.min() > 1.5  # nobody sits on the ego
+    assert (sample.agents[..., 3] > sample.agents[..., 4]).all()  # length > width: vehicles
+
+
+def test_presets_differ_where_the_datasets_do():
+    sg, boston = town_config(get_preset("nuscenes_singapore"), 1), town_config(get_preset("nuscenes_boston"), 1)
+    assert sg.handedness == "left" and boston.handedness == "right"
+    fovs = {name: p.rig.fov_deg for name, p in PRESETS.items()}
+    assert fovs["waymo"] != fovs["argoverse"] != fovs["nuscenes_boston"]
+    assert get_preset("nuscenes_singapore").weather_probs["rain"] == 0
+    assert get_preset("waymo").time_probs["night"] == pytest.approx(0.19)
+    ratio = {n: p.paper_samples for n, p in PRESETS.items() if p.labelled}
+    assert ratio == {"nuscenes_boston": 13000, "nuscenes_singapore": 11000, "argoverse": 11000, "waymo": 26000}
+
+
+def test_web_scenes_randomise_the_camera():
+    spec = SplitSpec("web", samples=1, image_size=SMALL)
+    fovs = {round(setup_scene(spec, s).camera.fov_deg, 3) for s in range(4)}
+    assert len(fovs) == 4
+
+
+def test_night_scenes_are_darker():
+    spec = SplitSpec("nuscenes_singapore", samples=1, image_size=SMALL)
+    light = {}
+    for scene in range(30):
+        view = setup_scene(spec, scene)
+        light.setdefault(view.appearance.time_of_day, []).append(view.frame(30).mean())
+        if "night" in light and "day" in light:
+            break
+    assert np.mean(light["night"]) < 0.5 * np.mean(light["day"])
+
+
+def test_prepare_is_deterministic_and_seeded(tmp_path):
+    common = ["source=argoverse", "samples=50", "size=48x32", "workers=2"]
+    for name, seed in (("a", 0), ("b", 0), ("c", 1)):
+        assert prepare(*common, f"seed={seed}", f"out={tmp_path / name}").returncode == 0
+    a, b, c = (Store(tmp_path / n) for n in "abc")
+    assert len(a) == 50 and a.digest == b.digest != c.digest
+    assert set(a.index["split"]) == {"train"} and a.index["labelled"].all()
+
+
+def test_prepare_web_renders_video_and_reads_it_back(tmp_path):
+    out = tmp_path / "web"
+    r = prepare("source=web", "hours=0.02", "fps=1", "video_fps=4", "size=48x32", f"out={out}")
+    assert r.returncode == 0, r.stderr
+    store = Store(out)
+    assert len(store) == 120  # 0.02 h = 72 s of driving -> one whole 120 s video, sampled at 1 fps
+    assert not store.index["labelled"].any()
+    assert (tmp_path / "web.videos" / "web_00000.truth.npz").exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["source=nowhere", "out=x"], "unknown source 'nowhere'"),
+    (["source=waymo", "scale=0", "out=x"], "scale must be > 0"),
+    (["source=waymo", "samples=5", "out=/proc/none/x"], "cannot write here"),
+    (["source=waymo", "split=test", "samples=5", "out=x"], "unknown split 'test'"),
+    (["source=waymo", "colour=red", "out=x"], "unknown option 'colour'"),
+])
+def test_prepare_bad_input_is_one_line(tmp_path, args, message):
+    r = subprocess.run([sys.executable, "-m", "selfd.data.prepare", *args], capture_output=True,
+                       text=True, cwd=tmp_path, timeout=120)
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and message in r.stderr
+    assert not (tmp_path / "x").exists()
