@@ -1,0 +1,269 @@
+"""The training loop: a small loop with hooks (after detectron2's train_loop), Adam, exact resume.
+
+Each step's randomness (augmentation, dropout) is reseeded from (seed, step, rank) and each
+epoch's batch order from (seed, epoch), so a run resumed from `last.pt` continues exactly as
+if it had never stopped. Under `torchrun` the model is wrapped in DistributedDataParallel and
+only rank 0 writes checkpoints and progress bars.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from selfd.errors import SelfdError
+from selfd.train.augment import AugmentConfig, photometric
+from selfd.train.checkpoint import (final_state, load_model_weights, restore_training_state, save_checkpoint,
+                                    training_state)
+from selfd.train.ddp import (DistContext, ShardedBatchSampler, all_reduce_sum, setup_distributed,
+                             steps_per_epoch)
+
+LAST, FINAL = "last.pt", "model.pt"
+
+
+@dataclass
+class TrainConfig:
+    epochs: int = 10
+    batch_size: int = 32  # global: split over torchrun processes
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    num_workers: int = 0
+    seed: int = 0
+    device: str = "auto"  # "cpu" | "cuda" | "auto"
+    amp: bool = False  # bf16 autocast; CUDA only, ignored on the CPU
+    channels_last: bool = False
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    checkpoint_every_steps: int | None = None  # last.pt is also written after every epoch
+    max_steps: int | None = None
+    grad_clip: float | None = None  # max global grad norm
+    deterministic: bool = False  # torch.use_deterministic_algorithms (warn only) + no cudnn autotune
+    ddp_find_unused: bool = False  # DDP: set for models with parameters some steps leave unused
+
+
+@dataclass
+class TrainResult:
+    checkpoint: Path  # the final model.pt
+    history: list[dict[str, float]]  # per epoch: mean of each loss_fn metric over its steps
+    samples_per_s: float  # this call's global samples over its wall time
+    steps: int  # global steps done in total (also those before a resume)
+
+
+@dataclass
+class LoopState:
+    """What hooks see. `model` is the bare module (not the DDP wrapper)."""
+
+    model: torch.nn.Module
+    optimizer: torch.optim.Optimizer
+    cfg: TrainConfig
+    out_dir: Path
+    rank: int = 0
+    epoch: int = 0  # epochs finished
+    epoch_step: int = 0  # steps done in the current epoch
+    step: int = 0  # steps done overall
+    metrics: dict[str, float] = field(default_factory=dict)  # the last step's
+    sums: dict[str, float] = field(default_factory=dict)  # of the current epoch's step metrics
+    history: list[dict[str, float]] = field(default_factory=list)
+
+
+class Hook:
+    """Override any of these; they run on every rank, after the loop's own work."""
+
+    def before_train(self, state: LoopState) -> None: ...
+    def after_step(self, state: LoopState) -> None: ...
+    def after_epoch(self, state: LoopState) -> None: ...
+    def after_train(self, state: LoopState) -> None: ...
+
+
+def dataset_label(dataset, fallback) -> str:
+    """What an error message calls `dataset`: its store's path (SampleDataset), else `fallback`."""
+    return str(getattr(getattr(dataset, "store", None), "path", None) or fallback)
+
+
+def _step_seed(seed: int, step: int, rank: int) -> int:
+    return ((seed * 1_000_003 + step) * 1024 + rank) % 2**63
+
+
+def _seed_global_rng(seed: int, device: torch.device) -> None:
+    """Seed the generators dropout draws from (torch.manual_seed does every device and is slower)."""
+    torch.default_generator.manual_seed(seed)
+    if device.type == "cuda":
+        torch.cuda.default_generators[device.index].manual_seed(seed)
+
+
+def _to_device(batch: dict, device: torch.device, channels_last: bool) -> dict:
+    out = {k: v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+    if channels_last:
+        out["image"] = out["image"].contiguous(memory_format=torch.channels_last)
+    return out
+
+
+def _epoch_means(sums: dict, steps: int, ctx: DistContext) -> dict[str, float]:
+    """Mean of each step metric over the epoch's steps and over ranks."""
+    keys = sorted(sums)
+    total = all_reduce_sum(torch.tensor([sums[k] for k in keys], dtype=torch.float64), ctx)
+    return {k: float(v) / (steps * ctx.world_size) for k, v in zip(keys, total.tolist())}
+
+
+@dataclass
+class _Run:
+    """The fixed parts of one train() call, shared by the epoch and step helpers."""
+
+    ctx: DistContext
+    net: torch.nn.Module  # the model, or its DDP wrapper
+    loader: DataLoader
+    loss_fn: Callable
+    loss_cfg: object
+    n: int
+    per_epoch: int
+    total: int
+    autocast_on: bool
+    hooks: Sequence[Hook]
+    t0: float = 0.0  # set when the first step starts
+    done: int = 0  # samples this rank trained on in this call
+
+    def rate(self) -> float:
+        return self.done * self.ctx.world_size / max(time.perf_counter() - self.t0, 1e-9)
+
+
+def _train_step(state: LoopState, run: _Run, batch: dict) -> dict[str, float]:
+    cfg, ctx = state.cfg, run.ctx
+    seed = _step_seed(cfg.seed, state.step, ctx.rank)
+    _seed_global_rng(seed, ctx.device)
+    batch = _to_device(batch, ctx.device, cfg.channels_last)
+    batch["image"] = photometric(batch["image"], cfg.augment, seed)
+    with torch.autocast(ctx.device.type, dtype=torch.bfloat16, enabled=run.autocast_on):
+        out = run.net(batch["image"], batch["speed"], batch["command"])
+        loss, metrics = run.loss_fn(state.model, out, batch, run.loss_cfg)
+    value = float(loss.detach())
+    if not math.isfinite(value):
+        raise SelfdError(f"{state.out_dir}: loss is {value} at step {state.step + 1}")
+    state.optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if cfg.grad_clip:
+        torch.nn.utils.clip_grad_norm_(state.model.parameters(), cfg.grad_clip)
+    state.optimizer.step()
+    return {k: float(v) for k, v in metrics.items()}
+
+
+def _default_loss(loss_fn, loss_cfg):
+    if loss_fn is None:
+        from selfd.train.losses import LossConfig, planner_loss
+        return planner_loss, LossConfig() if loss_cfg is None else loss_cfg
+    return loss_fn, loss_cfg
+
+
+def _setup(model, cfg, out_dir, n, ctx, init_weights) -> LoopState:
+    model.to(ctx.device, memory_format=torch.channels_last if cfg.channels_last else torch.preserve_format)
+    if init_weights is not None:
+        load_model_weights(model, init_weights)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    state = LoopState(model, opt, cfg, out_dir, rank=ctx.rank)
+    if (out_dir / LAST).is_file():
+        restore_training_state(state, out_dir / LAST, n)
+    return state
+
+
+def train(model: torch.nn.Module, dataset, cfg: TrainConfig, out_dir: str | Path,
+          loss_fn: Callable | None = None, loss_cfg=None, hooks: Sequence[Hook] = (),
+          init_weights: str | Path | None = None) -> TrainResult:
+    """Train `model` on `dataset` (protocol batches); resumes from out_dir/last.pt when present.
+
+    loss_fn(model, out, batch, loss_cfg) -> (loss, {name: float}); default planner_loss.
+    init_weights: a checkpoint whose model weights start the run (fine-tuning), not its optimiser.
+    """
+    out_dir = Path(out_dir)
+    n = len(dataset)
+    if n == 0:
+        raise SelfdError(f"{dataset_label(dataset, out_dir)}: cannot train on an empty dataset")
+    loss_fn, loss_cfg = _default_loss(loss_fn, loss_cfg)
+    ctx = setup_distributed(cfg.device)
+    flags = (torch.are_deterministic_algorithms_enabled(),
+             torch.is_deterministic_algorithms_warn_only_enabled(), torch.backends.cudnn.benchmark)
+    if cfg.deterministic:
+        torch.use_deterministic_algorithms(True, warn_only=True)
+    torch.backends.cudnn.benchmark = not cfg.deterministic
+    try:
+        return _run(model, dataset, cfg, out_dir, loss_fn, loss_cfg, hooks, init_weights, ctx, n)
+    finally:  # leave the process as it was: determinism flags, process group
+        if cfg.deterministic:
+            torch.use_deterministic_algorithms(flags[0], warn_only=flags[1])
+        torch.backends.cudnn.benchmark = flags[2]
+        if ctx.owns_group:
+            dist.destroy_process_group()
+
+
+def _save_last(state: LoopState, run: _Run) -> None:
+    if run.ctx.is_main:
+        save_checkpoint(training_state(state, run.n, run.loss_cfg), state.out_dir / LAST)
+
+
+def _run_epoch(state: LoopState, run: _Run) -> None:
+    """Steps of the current epoch from state.epoch_step on, until it ends or `total` is reached."""
+    cfg = state.cfg
+    run.loader.batch_sampler.set_epoch(state.epoch, state.epoch_step)
+    bar = tqdm(total=run.per_epoch, initial=state.epoch_step, desc=f"epoch {state.epoch + 1}/{cfg.epochs}",
+               disable=None if run.ctx.is_main else True, leave=False, dynamic_ncols=True)
+    for batch in run.loader:
+        state.metrics = _train_step(state, run, batch)
+        state.step, state.epoch_step = state.step + 1, state.epoch_step + 1
+        run.done += len(batch["image"])
+        for k, v in state.metrics.items():
+            state.sums[k] = state.sums.get(k, 0.0) + v
+        bar.set_postfix(loss=f"{state.sums.get('loss', 0.0) / state.epoch_step:.4f}",
+                        samples_s=f"{run.rate():.0f}", refresh=False)
+        bar.update()
+        if cfg.checkpoint_every_steps and state.step % cfg.checkpoint_every_steps == 0:
+            _save_last(state, run)
+        for h in run.hooks:
+            h.after_step(state)
+        if state.step >= run.total:
+            break
+    bar.close()
+
+
+def _run(model, dataset, cfg, out_dir, loss_fn, loss_cfg, hooks, init_weights, ctx, n) -> TrainResult:
+    sampler = ShardedBatchSampler(n, cfg.batch_size, cfg.seed, ctx.rank, ctx.world_size)
+    state = _setup(model, cfg, out_dir, n, ctx, init_weights)
+    net = model
+    if ctx.world_size > 1:
+        ids = [ctx.device.index] if ctx.device.type == "cuda" else None
+        net = DistributedDataParallel(model, device_ids=ids, find_unused_parameters=cfg.ddp_find_unused)
+    loader = DataLoader(dataset, batch_sampler=sampler, num_workers=cfg.num_workers,
+                        pin_memory=ctx.device.type == "cuda", persistent_workers=cfg.num_workers > 0)
+    per_epoch = steps_per_epoch(n, cfg.batch_size)
+    total = cfg.epochs * per_epoch if cfg.max_steps is None else min(cfg.max_steps, cfg.epochs * per_epoch)
+    run = _Run(ctx, net, loader, loss_fn, loss_cfg, n, per_epoch, total,
+               cfg.amp and ctx.device.type == "cuda", hooks)
+    model.train()
+    for h in hooks:
+        h.before_train(state)
+    run.t0 = time.perf_counter()
+    while state.step < total:
+        _run_epoch(state, run)
+        if state.epoch_step < per_epoch:
+            break  # max_steps reached mid-epoch
+        state.history.append(_epoch_means(state.sums, per_epoch, ctx))
+        state.epoch, state.epoch_step, state.sums = state.epoch + 1, 0, {}
+        _save_last(state, run)
+        for h in hooks:
+            h.after_epoch(state)
+    samples_per_s = run.rate()
+    history = list(state.history)
+    if state.epoch_step:  # a partial last epoch still reports its mean
+        history.append(_epoch_means(state.sums, state.epoch_step, ctx))
+        _save_last(state, run)  # where max_steps stopped it (an epoch's end is saved already)
+    if ctx.is_main:
+        save_checkpoint(final_state(state, history, loss_cfg), out_dir / FINAL)
+    if ctx.world_size > 1:
+        dist.barrier()  # model.pt exists before any rank returns
+    for h in hooks:
+        h.after_train(state)
+    return TrainResult(out_dir / FINAL, history, samples_per_s, state.step)

@@ -1,0 +1,61 @@
+"""The planner loss: L = L_plan + lambda * L_quality (paper Eq. 2).
+
+L_plan is the L1 distance between the commanded plan and the ground truth: in the BEV
+(metres, mean over K and x/y) for the learned-projection planners, and, as in LBC, in the
+image plane for the `cil` baseline (its fixed camera projects the ground-truth waypoints
+into the image, clamped to the image bounds; the pixel L1 is divided by the image width so
+its scale is comparable to metres). CIL is therefore never told about BEV errors its
+camera assumption causes - the effect Table 1 measures.
+
+Quality target (the paper does not define it; our choice): a plan is "good" when its ADE
+to the ground truth is below quality_tau metres, target = 1[ADE(pred, GT) < tau], computed
+on the detached prediction, so the quality head learns to predict whether the planner is
+right without pulling the plan towards being easy to judge. L_quality = BCE with logits.
+Only rows with batch["labelled"] count; a batch with none gives a zero (but differentiable) loss.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+
+@dataclass
+class LossConfig:
+    lambda_quality: float = 0.1
+    quality_tau: float = 1.0  # metres
+
+
+def quality_target(pred: torch.Tensor, target: torch.Tensor, tau: float) -> torch.Tensor:
+    """1 where the ADE of plans (B, K, 2) to the ground truth is below tau metres, else 0."""
+    ade = (pred.detach() - target).norm(dim=-1).mean(-1)
+    return (ade < tau).to(pred.dtype)
+
+
+def plan_l1(net, out: dict, waypoints: torch.Tensor, command: torch.Tensor) -> torch.Tensor:
+    """Per-row plan L1 (B,): BEV metres for bev_*, image plane / width for cil."""
+    if net.cfg.kind != "cil":
+        return (out["waypoints"] - waypoints).abs().mean((1, 2))
+    rows = torch.arange(command.shape[0], device=command.device)
+    points = out["image_points"][rows, command]
+    target = net.camera.ground_to_pixel(waypoints)
+    return (points - target).abs().mean((1, 2)) / net.cfg.image_size[0]
+
+
+def planner_loss(model, out: dict, batch: dict, cfg: LossConfig) -> tuple[torch.Tensor, dict]:
+    """(loss, {"loss", "plan_l1", "quality_bce"}) over the labelled rows of `batch`."""
+    net = getattr(model, "module", model)  # unwrap DistributedDataParallel
+    device = out["waypoints"].device
+    waypoints = batch["waypoints"].to(device)
+    labelled = batch["labelled"].to(device)
+    count = labelled.sum().clamp(min=1)
+    plan = plan_l1(net, out, waypoints, batch["command"].to(device))
+    target = quality_target(out["waypoints"], waypoints, cfg.quality_tau)
+    bce = F.binary_cross_entropy_with_logits(out["quality_logit"], target, reduction="none")
+    # where(), not a 0/1 weight: an unlabelled row's NaN must not leak into the sum
+    plan_loss = torch.where(labelled, plan, 0.0).sum() / count
+    quality_loss = torch.where(labelled, bce, 0.0).sum() / count
+    loss = plan_loss + cfg.lambda_quality * quality_loss
+    stats = {"loss": loss.item(), "plan_l1": plan_loss.item(), "quality_bce": quality_loss.item()}
+    return loss, stats
