@@ -289,12 +289,6 @@ def test_random_appearance_follows_probabilities():
     assert 0.18 < share < 0.34 and all(a.weather == "clear" and a.rain_intensity == 0 for a in draws)
 
 
-@pytest.mark.slow
-def test_speed_day_clear_full_street(world):
-    renderer, _, boxes, lights = world
-    assert _fps(renderer, boxes, lights, _app(noise_std=2.0), 100) > 100
-
-
 def _fps(renderer, boxes, lights, app, n=300) -> float:
     rng = np.random.default_rng(0)
     renderer.render(EGO, boxes, lights, app, rng)

@@ -13,7 +13,9 @@ episode into `Sample`s the same way for every dataset:
 """
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -165,7 +167,10 @@ def labelled_frames(episode: Episode, horizon: Horizon) -> Iterator[tuple[int, F
 
 def episode_samples(episode: Episode, *, split: str, image_size: tuple[int, int],
                     horizon: Horizon, box_tolerance: float = 0.25) -> Iterator[Sample]:
-    for index, frame, times in labelled_frames(episode, horizon):
+    frames = list(labelled_frames(episode, horizon))
+    # cv2.imdecode releases the GIL: decoding a scene's frames on threads uses every core
+    images = _DECODERS.map(lambda f: decode_jpeg(f[1].load(), f[1].name, image_size), frames)
+    for (index, frame, times), image in zip(frames, images):
         pose = episode.track.pose(frame.t)
         xy, _ = episode.track.at(times)
         waypoints = to_ego_frame(xy, pose).astype(np.float32)
@@ -173,10 +178,12 @@ def episode_samples(episode: Episode, *, split: str, image_size: tuple[int, int]
                   else future_agents(episode.boxes, pose, times, box_tolerance))
         meta = make_meta(episode.dataset, split, episode.scene, index, frame.t, episode.city,
                          episode.time_of_day, episode.weather, labelled=True)
-        yield Sample(image=decode_jpeg(frame.load(), frame.name, image_size),
-                     speed=episode.track.speed(frame.t),
+        yield Sample(image=image, speed=episode.track.speed(frame.t),
                      command=command_from_waypoints(waypoints, horizon.command_threshold),
                      waypoints=waypoints, meta=meta, agents=agents)
+
+
+_DECODERS = ThreadPoolExecutor(max_workers=os.cpu_count() or 1, thread_name_prefix="jpeg")
 
 
 def unlabelled_sample(image: np.ndarray, meta: dict) -> Sample:

@@ -1,0 +1,77 @@
+"""Training and inference: our trainer vs a raw step loop, and the what-if query cost."""
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+from dataclasses import replace
+
+import torch
+
+from benchmarks.harness import Result
+from selfd.data.dataset import SampleDataset
+from selfd.data.prepare import PrepareArgs, prepare
+from selfd.data.store import Store
+from selfd.models import PlannerConfig, build_planner
+from selfd.train.loop import TrainConfig, train
+from selfd.train.losses import LossConfig, planner_loss
+
+SIZE, BATCH, STEPS = (128, 72), 32, 12  # the laptop profile's model input
+
+
+def model() -> torch.nn.Module:
+    torch.manual_seed(0)
+    return build_planner(PlannerConfig(kind="bev_multi", backbone="resnet18", image_size=SIZE))
+
+
+def raw_rate(batch: dict) -> float:
+    """Samples/s of forward + loss + backward + Adam on one batch already in memory."""
+    net = model()
+    opt = torch.optim.Adam(net.parameters(), 1e-3)
+    for i in range(STEPS + 2):
+        if i == 2:
+            start = time.perf_counter()
+        out = net(batch["image"], batch["speed"], batch["command"])
+        loss, _ = planner_loss(net, out, batch, LossConfig())
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return STEPS * BATCH / (time.perf_counter() - start)
+
+
+def trainer_rate(dataset, out_dir: str) -> float:
+    cfg = TrainConfig(epochs=1, batch_size=BATCH, num_workers=2, seed=0, device="cpu")
+    train(model(), dataset, replace(cfg, max_steps=2), f"{out_dir}/warm")  # threads, page cache
+    start = time.perf_counter()
+    result = train(model(), dataset, replace(cfg, max_steps=STEPS), f"{out_dir}/run")
+    return result.steps * BATCH / (time.perf_counter() - start)
+
+
+def query_ratio(s: int = 10) -> float:
+    """Time of S (speed, command) queries per frame over one query per frame."""
+    net = model().eval()
+    image = torch.randint(0, 256, (BATCH, 3, SIZE[1], SIZE[0]), dtype=torch.uint8)
+    timing = {}
+    for n in (1, s, 1, s):
+        speeds, commands = torch.rand(BATCH, n) * 12, torch.randint(0, 3, (BATCH, n))
+        start = time.perf_counter()
+        net.query(image, speeds, commands)
+        timing[n] = time.perf_counter() - start  # the second round (warm) wins
+    return timing[s] / timing[1]
+
+
+def run() -> list[Result]:
+    tmp = tempfile.mkdtemp()
+    try:
+        prepare(PrepareArgs(source="nuscenes_boston", out=f"{tmp}/store", samples=BATCH * (STEPS + 2), size=SIZE))
+        dataset = SampleDataset(Store(f"{tmp}/store"))
+        batch = {k: torch.stack([dataset[i][k] for i in range(BATCH)]) for k in dataset[0]}
+        raw, ours = raw_rate(batch), trainer_rate(dataset, tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    threads = torch.get_num_threads()
+    return [Result("trainer / raw step", ours / raw, "ratio", ">= 0.9",
+                   f"resnet18 bev_multi {SIZE[0]}x{SIZE[1]}, batch {BATCH}, {threads} threads: "
+                   f"{ours:.1f} vs {raw:.1f} samples/s"),
+            Result("what-if query cost S=10 / S=1", query_ratio(), "ratio", "<= 1.5",
+                   f"backbone once per frame, batch {BATCH}")]
