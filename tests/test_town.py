@@ -67,7 +67,7 @@ def test_ground_materials(grid):
 
 
 def test_static_objects_stand_where_they_belong(grid):
-    boxes, cfg = grid.boxes, grid.config
+    boxes = grid.boxes
     kinds = np.bincount(boxes.kind, minlength=4)
     assert kinds.min() > 0
     t, n = _box_frame(boxes)

@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from selfd.data.schema import AGENT_FIELDS, EGO_LENGTH, EGO_WIDTH
+from selfd.atomic import atomic_write
 from selfd.errors import SelfdError
 
 _STILL = 1e-3  # metres: a shorter step keeps the previous heading (a stopped plan has no tangent)
@@ -157,17 +156,8 @@ def _plain(obj):
 
 
 def write_json(metrics: dict, path: str | Path) -> Path:
-    """Write `metrics` as JSON atomically (temp file in the same dir, then os.replace)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(_plain(metrics), f, indent=2, sort_keys=True, allow_nan=False)
-            f.write("\n")
-        os.chmod(tmp, 0o644)  # mkstemp makes it owner-only
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write `metrics` as JSON atomically (NaN and inf become null)."""
+    with atomic_write(path) as f:
+        json.dump(_plain(metrics), f, indent=2, sort_keys=True, allow_nan=False)
+        f.write("\n")
     return path

@@ -7,15 +7,14 @@ with os.replace, so a killed run never leaves a truncated checkpoint behind.
 from __future__ import annotations
 
 import dataclasses
-import os
 import random
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
+from selfd.atomic import atomic_write
 from selfd.errors import SelfdError
 
 if TYPE_CHECKING:
@@ -30,20 +29,9 @@ class CheckpointError(SelfdError):
 
 
 def save_checkpoint(state: dict, path: str | Path) -> Path:
-    """torch.save `state` to `path` atomically (temp file in the same dir, then os.replace)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(state, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes it owner-only
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """torch.save `state` to `path` atomically."""
+    with atomic_write(path, "wb") as f:
+        torch.save(state, f)
     return path
 
 
