@@ -110,3 +110,15 @@ def test_prepare_bad_input_is_one_line(tmp_path, args, message):
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and message in r.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_web_videos_are_reused_and_a_changed_spec_is_refused(tmp_path):
+    from selfd.errors import SelfdError
+    from selfd.world.webvideo import WebSpec, write_web_videos
+    spec = WebSpec(hours=0.01, video_fps=2, image_size=(48, 32))
+    folder = write_web_videos(tmp_path / "v", spec)
+    stamp = (folder / "web_00000.mp4").stat().st_mtime_ns
+    assert write_web_videos(tmp_path / "v", spec) == folder  # complete: reused, not re-rendered
+    assert (folder / "web_00000.mp4").stat().st_mtime_ns == stamp
+    with pytest.raises(SelfdError, match="another spec"):
+        write_web_videos(tmp_path / "v", WebSpec(hours=0.01, video_fps=3, image_size=(48, 32)))

@@ -65,7 +65,7 @@ def write_web_videos(folder: str | Path, spec: WebSpec, workers: int = 1) -> Pat
     """Render the web videos into `folder` (atomically); a complete folder is reused as is."""
     folder = Path(folder)
     if (folder / DONE).exists():
-        if json.loads((folder / DONE).read_text()).get("spec") == asdict(spec):
+        if json.loads((folder / DONE).read_text()).get("spec") == json.loads(json.dumps(asdict(spec))):
             return folder
         raise SelfdError(f"{folder}: holds web videos of another spec; choose another folder")
     tmp = folder.with_name(f"{folder.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}")
