@@ -342,7 +342,8 @@ class TrafficWorld:
         if m is None or (dist := m.s_entry - d.s - d.length / 2) > v * v / (2 * d.prof.max_decel) + 10.0:
             return gap, v_lead
         room = m.s_exit - d.s + d.length / 2 + 1.0
-        if force or dist < -1.0 or (self.holders[m.node] <= {i} and gap > room):
+        # an externally driven ego takes the junction, unless it queues behind someone waiting for it
+        if (force and gap >= dist) or dist < -1.0 or (self.holders[m.node] <= {i} and gap > room):
             d.held.append(m)
             self.holders[m.node].add(i)
             return gap, v_lead

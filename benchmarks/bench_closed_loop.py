@@ -1,0 +1,66 @@
+"""Closed-loop simulation rate with a planner in the loop vs the planner's own inference rate.
+
+Town 2 of the nocrash_regular suite (regular traffic), day_clear, the laptop profile's planner
+(bev_multi, ResNet-18, 128 x 72, untrained: its timing does not depend on its weights),
+policy at 10 Hz (every simulator step). The simulator's share of a step is everything but
+the policy (rendering, controller, traffic, scoring); the design's target is <= 20 %.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+from benchmarks.harness import Result, rate
+from selfd.evaluate.closed_loop import ClosedLoopConfig, planner_policy, run_episode
+from selfd.evaluate.suites import NOCRASH_REGULAR, load_town, make_routes
+from selfd.models.planner import PlannerConfig, build_planner
+from selfd.world.render import Renderer
+
+SIZE = (128, 72)
+STEPS = 400  # simulator steps measured per configuration
+
+
+def _loop(policy, camera, cfg: ClosedLoopConfig) -> tuple[float, float, int]:
+    """Policy seconds, simulator seconds and steps over episodes of Town 2's routes."""
+    st = NOCRASH_REGULAR.town("town2")
+    town, _ = load_town(st.config)
+    renderer = Renderer(camera, town.ground)
+    app = NOCRASH_REGULAR.weather("day_clear").appearance(st.palette)
+    policy_s = sim_s = steps = 0
+    for r, route in enumerate(make_routes(NOCRASH_REGULAR, "town2")):
+        res = run_episode(policy, town, route, app, camera, cfg, n_traffic=st.n_traffic, seed=r, renderer=renderer)
+        policy_s, sim_s, steps = policy_s + res.policy_seconds, sim_s + res.sim_seconds, steps + res.steps
+        if steps >= STEPS:
+            break
+    return policy_s, sim_s, steps
+
+
+def run() -> list[Result]:
+    torch.manual_seed(0)
+    model = build_planner(PlannerConfig(kind="bev_multi", backbone="resnet18", image_size=SIZE))
+    policy = planner_policy(model, "cpu")
+    camera = NOCRASH_REGULAR.camera(*SIZE)
+    image = np.random.default_rng(0).integers(0, 256, (SIZE[1], SIZE[0], 3), dtype=np.uint8)
+
+    def one_call() -> int:
+        policy(image, 5.0, 1)
+        return 1
+
+    infer = rate(one_call, min_seconds=3.0, warmup=3)
+    cfg = ClosedLoopConfig(max_stopped_s=10.0)  # an untrained planner may stand: move on to the next route
+    start = time.perf_counter()
+    policy_s, sim_s, steps = _loop(policy, camera, cfg)
+    wall = time.perf_counter() - start
+    share = sim_s / (sim_s + policy_s)
+    _, alone_s, alone_steps = _loop(lambda im, v, c: np.column_stack([np.arange(1, 6) * 2.5, np.zeros(5)]),
+                                    camera, cfg)
+    note = (f"Town 2, {NOCRASH_REGULAR.town('town2').n_traffic} vehicles, {SIZE[0]}x{SIZE[1]}, "
+            f"torch threads {torch.get_num_threads()}")
+    return [
+        Result("planner inference alone (batch 1)", infer, "calls/s", note="bev_multi resnet18, untrained"),
+        Result("closed-loop steps with the planner", steps / wall, "steps/s", note=note),
+        Result("simulator share of a closed-loop step", 100 * share, "%", target="<= 20", note=note),
+        Result("simulator alone (render, control, traffic, scoring)", alone_steps / alone_s, "steps/s", note=note),
+    ]
