@@ -15,8 +15,8 @@ test-all:  ## everything, including the slow end-to-end tests
 bench:  ## performance benchmarks -> reports/performance.md
 	$(PY) -m benchmarks
 
-report:
-	@echo "make report: not built yet (the sweep/tracking/report issue builds it)"; exit 1
+report:  ## MLflow runs (sqlite:///mlflow.db) -> reports/<table>.md/.tex, reports/index.md
+	$(PY) -m selfd.report
 
 preview:  ## contact sheet of every world preset -> reports/preview_<preset>.png
 	for p in nuscenes_boston nuscenes_singapore argoverse waymo web; do \

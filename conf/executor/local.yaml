@@ -1,0 +1,2 @@
+# Every stage in this process, one after the other.
+name: local

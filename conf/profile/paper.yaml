@@ -1,0 +1,15 @@
+# paper: the paper's setting (Appendix A.1, Sec. 4.1) - GPU. Full-size splits, 400x225 frames,
+# ResNet-34, Adam at lr 1e-3, batch 96, 128 epochs, real-time hours of web video.
+# Init is random unless model.pretrained=<ImageNet resnet34 state_dict> (the paper uses ImageNet).
+name: paper
+image_size: [400, 225]
+backbone: resnet34
+scale: 1.0
+samples: null
+epochs: 128
+batch_size: 96
+lr: 1.0e-3
+checkpoint_every_steps: 500
+amp: true                    # bf16 autocast on CUDA (ignored on the CPU)
+web_hours: 10.0
+web_seconds_per_hour: 3600.0

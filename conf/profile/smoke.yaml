@@ -1,0 +1,14 @@
+# smoke: the tests' profile. Every table runs end to end in seconds on a CPU; its numbers
+# mean nothing (a few samples, one epoch, tiny frames).
+name: smoke
+image_size: [48, 32]         # W x H of stored frames and of the planner input (>= 32 each)
+backbone: resnet18
+scale: 0.001                 # share of the paper's split sizes (unused: samples is set)
+samples: {train: 16, val: 8}  # exact sample counts per split
+epochs: 1
+batch_size: 8
+lr: 1.0e-3
+checkpoint_every_steps: null  # last.pt after the (one) epoch only: checkpoints of a ResNet are 100+ MB
+amp: false
+web_hours: 1.0               # nominal hours of web video ...
+web_seconds_per_hour: 10.0   # ... each rendered as this many seconds of driving

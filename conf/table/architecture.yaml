@@ -1,0 +1,23 @@
+# Table 1 (+ Fig. 8b's single-branch variant): planners trained on nS-Boston, evaluated on
+# nS-Singapore (ADE). Each row is a list of overrides of conf/config.yaml; every cell also logs
+# FDE, collision rate and the condition subsets, and the source's own val split.
+#
+# A table file: name, title, cell (how a row's stages chain: selfd/sweep/build.py), seeded
+# (false: one cell per row whatever `seeds` says), overrides (applied to every row, before the
+# row's own and the command line's), rows, columns (what the report shows: target dataset x
+# condition subset; target `source` is the row's own source dataset) and metrics.
+name: architecture
+title: Model Architecture
+cell: supervised
+seeded: true
+overrides: [source=nuscenes_boston, 'targets=[nuscenes_singapore,nuscenes_boston]']
+rows:                        # the bev_* rows use the default model, bev_multi (SelfD's planner)
+  cil_baseline: [model=cil]
+  bev_none: [model.use_command=false, model.use_speed=false]
+  bev_command: [model.use_command=true, model.use_speed=false]
+  bev_speed: [model.use_command=false, model.use_speed=true]
+  bev_command_speed: [model.use_command=true, model.use_speed=true]
+  bev_single_branch: [model=bev_single]
+columns:
+  - {target: nuscenes_singapore, subset: all}
+metrics: [ade]

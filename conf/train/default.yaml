@@ -1,0 +1,21 @@
+# The training recipe (selfd/train/loop.py TrainConfig, selfd/train/losses.py LossConfig).
+# Adam is the only optimiser the loop has (the paper's choice). Scale knobs come from the profile.
+epochs: ${profile.epochs}
+batch_size: ${profile.batch_size}
+lr: ${profile.lr}
+weight_decay: 0.0
+lambda_quality: 0.1          # L = L1 + lambda * BCE(quality)
+quality_tau: 1.0             # metres: the quality target is 1[ADE < tau]
+checkpoint_every_steps: ${profile.checkpoint_every_steps}  # last.pt also after every epoch
+max_steps: null
+grad_clip: null
+deterministic: false
+amp: ${profile.amp}          # bf16 autocast, CUDA only
+augment:
+  enabled: true
+  brightness: 0.3
+  contrast: 0.3
+  saturation: 0.3
+  gamma: 0.2
+  noise_std: 4.0
+  blur_prob: 0.0

@@ -1,0 +1,121 @@
+"""Grids as Markdown and LaTeX (pandas), with the header line and the setting notes."""
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from typing import Callable
+
+import pandas as pd
+
+from selfd.report.grid import Grid
+from selfd.report.layouts import Layout, column_label, row_label
+
+# the params that say how far a run is scaled down (the profile's knobs)
+_SETTING_KEY = re.compile(r"(.*\.)?(image_size|backbone|scale|epochs|batch_size|web_hours|samples(\.\w+)?)")
+_TEX_SPECIAL = {"&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{", "}": r"\}",
+                "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", "\\": r"\textbackslash{}"}
+PAPER_SETTING = "400x225 images, ResNet-34, batch 96, 128 epochs, the full datasets"
+
+
+def tex_escape(text: str) -> str:
+    return "".join(_TEX_SPECIAL.get(ch, ch) for ch in str(text))
+
+
+@dataclass(frozen=True)
+class Style:
+    bold: Callable[[str], str]
+    pm: str
+    dash: str
+    escape: Callable[[str], str]
+
+
+MARKDOWN = Style(lambda s: f"**{s}**", " ± ", "–", lambda s: str(s).replace("|", r"\|"))
+LATEX = Style(lambda s: f"\\textbf{{{s}}}", r" $\pm$ ", "--", tex_escape)
+
+
+def number(value: float, metric: str, counts: bool) -> str:
+    if counts:
+        return f"{value:.0f}" if float(value).is_integer() else f"{value:.1f}"
+    return f"{value:.2f}"
+
+
+def ours_text(stat, metric: str, counts: bool, style: Style, best: bool) -> str:
+    """mean ± std (std only with more than one seed), bold where best; a dash without runs."""
+    if stat is None:
+        return style.dash
+    mean, std, n = stat
+    text = number(mean, metric, counts)
+    if n > 1 and not math.isnan(std):
+        text += style.pm + number(std, metric, counts and float(std).is_integer())
+    return style.bold(text) if best else text
+
+
+def grid_frame(grid: Grid, layout: Layout, flags: pd.DataFrame, style: Style, with_ours=True) -> pd.DataFrame:
+    """Cells "ours (paper)"; with_ours=False gives the paper's numbers alone."""
+    table = {}
+    for column in grid.columns:
+        metric, cells = column[2], []
+        for row in grid.rows:
+            paper = grid.paper.get((row, column))
+            paper_text = style.dash if paper is None else number(paper, metric, layout.counts)
+            if with_ours:
+                ours = ours_text(grid.ours.get((row, column)), metric, layout.counts, style,
+                                 (row, column) in grid.best)
+                cells.append(f"{ours} ({paper_text})")
+            else:
+                cells.append(paper_text)
+        table[style.escape(column_label(column, layout.counts) + ("" if with_ours else " (paper)"))] = cells
+    frame = pd.DataFrame(table, index=[style.escape(row_label(r, layout)) for r in grid.rows])
+    if not flags.empty:
+        known = flags.reindex([r for r in grid.rows]).fillna(style.dash)
+        frame = pd.concat([known.set_axis(frame.index).rename(columns=style.escape), frame], axis=1)
+    frame.index.name = "row"
+    return frame
+
+
+def seed_text(runs: pd.DataFrame) -> str:
+    seeds = runs.get("tags.seed", pd.Series(dtype=str)).dropna().unique().tolist()
+    seeds = sorted(map(str, seeds), key=lambda s: (len(s), s))  # "2" before "10"
+    return ", ".join(seeds) or "none (unseeded)"
+
+
+def header_line(profile: str, data: str, runs: pd.DataFrame) -> str:
+    return f"profile {profile} · data {data} · seeds {seed_text(runs)} · runs {len(runs)}"
+
+
+def setting_details(runs: pd.DataFrame) -> str:
+    """The scale params of these runs, e.g. "profile.backbone=resnet18, profile.epochs=8";
+    the profile's own keys when the runs have them."""
+    keys = [c[len("params."):] for c in sorted(runs.columns) if c.startswith("params.")]
+    keys = [k for k in keys if _SETTING_KEY.fullmatch(k)]
+    keys = [k for k in keys if k.startswith("profile.")] or keys
+    found = []
+    for key in keys[:8]:
+        values = sorted(map(str, runs[f"params.{key}"].dropna().unique()))
+        found.append(f"{key}={'|'.join(values)}")
+    return ", ".join(found)
+
+
+def setting_notes(profile: str, data: str, runs: pd.DataFrame) -> list[str]:
+    """Warnings that keep our numbers from being mistaken for the paper's."""
+    notes = []
+    if profile != "paper":
+        details = setting_details(runs)
+        notes.append(f"Scaled-down setting: profile {profile}{f' ({details})' if details else ''}. "
+                     "Image size, backbone and sample counts are smaller than the paper's "
+                     f"({PAPER_SETTING}); these numbers must not be mistaken for the paper's.")
+    if data == "synthetic":
+        notes.append("Data: the embedded synthetic world stands in for the real datasets "
+                     "(its presets carry their names); these are not nuScenes/Argoverse/Waymo numbers.")
+    elif data != "real":
+        notes.append(f"Data family {data}: not the paper's datasets.")
+    return notes
+
+
+def legend(layout: Layout) -> str:
+    if layout.counts:
+        return "Each cell: ours (paper), counted from the prepared data."
+    return ("Each cell: ours (paper). Ours: mean ± std over seeds (std only with more than one seed); "
+            "best of ours per column in bold: lower is better for ADE, FDE (m) and Coll. (%), "
+            "higher for SR and RC (%).")

@@ -1,0 +1,106 @@
+"""One report table (Markdown and LaTeX) from a table's finished runs and the paper's numbers."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import pandas as pd
+
+from selfd.report import paper as paper_tables
+from selfd.report.aggregate import group_runs, groups, runs_to_long, summarize
+from selfd.report.grid import build_grid, choose_columns
+from selfd.report.layouts import Layout
+from selfd.report.render import LATEX, MARKDOWN, grid_frame, header_line, legend, setting_notes, tex_escape
+from selfd.report.table_conf import declared_columns, declared_rows
+
+
+@dataclass
+class TableReport:
+    layout: Layout
+    title: str
+    markdown: str
+    latex: str
+    runs: int = 0
+    stats: dict = field(default_factory=dict)   # (profile, data) -> summarize() frame
+
+
+def _axes(layout: Layout, paper: dict, conf: dict, stats: pd.DataFrame):
+    """The paper's cells and flags, and the grid's row order and columns."""
+    cells = paper_tables.paper_cells(layout, paper)
+    rows = declared_rows(conf) + paper_tables.paper_rows(layout, paper)
+    if layout.row_field == "hours":  # rows are hours values, sorted; named rows do not apply
+        rows = []
+    columns = choose_columns(declared_columns(conf, layout), cells, stats)
+    return cells, paper_tables.paper_flags(layout, paper), rows, columns
+
+
+def _markdown(frame: pd.DataFrame) -> str:
+    return frame.to_markdown(disable_numparse=True)  # keep our "1.50", tabulate would print 1.5
+
+
+def _latex(frame: pd.DataFrame, caption: str, label: str) -> str:
+    return frame.rename_axis(None).to_latex(escape=False, caption=tex_escape(caption), label=label,
+                                            position="ht")
+
+
+def _group_section(layout: Layout, paper: dict, conf: dict, runs: pd.DataFrame, profile: str, data: str):
+    """Markdown section, LaTeX table and stats of one (profile, data) group."""
+    stats = summarize(runs_to_long(runs, layout)).drop(columns=["profile", "data"])
+    cells, flags, rows, columns = _axes(layout, paper, conf, stats)
+    grid = build_grid(layout, stats, cells, rows, columns)
+    header = header_line(profile, data, runs)
+    notes = setting_notes(profile, data, runs)
+    md = [f"## profile {profile} · data {data}", "", f"**{header}**", ""]
+    for note in notes:
+        md += [f"> **Note.** {note}", ""]
+    md += [legend(layout), "", _markdown(grid_frame(grid, layout, flags, MARKDOWN)), ""]
+    title = paper_tables.paper_title(layout, paper)
+    caption = f"{layout.label}: {title}, ours (paper). {header}. " + " ".join(notes)
+    tex = _latex(grid_frame(grid, layout, flags, LATEX), caption, f"tab:{layout.name}-{profile}-{data}")
+    return "\n".join(md), tex, stats
+
+
+def _no_runs(layout: Layout, paper: dict, conf: dict) -> tuple[str, str]:
+    empty = summarize(pd.DataFrame())
+    cells, flags, rows, columns = _axes(layout, paper, conf, empty)
+    command = f"python -m selfd.sweep +table={layout.name}"
+    md = [f"**No runs yet.** Run `{command}`, then `make report`.", ""]
+    tex = f"% {layout.label}: no runs yet ({command})\n"
+    note = paper_tables.paper_note(layout, paper)
+    md += [f"Paper: {note}", ""] if note else []
+    if not cells.empty:
+        grid = build_grid(layout, empty, cells, rows, columns)
+        md += ["The paper's numbers, for reference:", "",
+               _markdown(grid_frame(grid, layout, flags, MARKDOWN, with_ours=False)), ""]
+        title = paper_tables.paper_title(layout, paper)
+        caption = f"{layout.label}: {title}. No runs yet: the paper's numbers only."
+        tex += _latex(grid_frame(grid, layout, flags, LATEX, with_ours=False), caption, f"tab:{layout.name}")
+    else:
+        tex += f"\\paragraph{{{tex_escape(layout.label)}}} No runs yet.\n"
+    return "\n".join(md), tex
+
+
+def table_report(layout: Layout, paper: dict, conf: dict, runs: pd.DataFrame,
+                 figure: str | None = None) -> TableReport:
+    """The report of one table; `figure` (a file name next to it) is embedded when given."""
+    title = paper_tables.paper_title(layout, paper)
+    head = [f"# {layout.label}: {title}", "",
+            f"Experiment `selfd/{layout.name}` (`python -m selfd.sweep +table={layout.name}`).", ""]
+    banner = f"% {layout.label}: {title}. Written by python -m selfd.report.\n"
+    report = TableReport(layout, title, "", banner)
+    if runs.empty:
+        md, tex = _no_runs(layout, paper, conf)
+        report.markdown, report.latex = "\n".join(head + [md]), report.latex + tex
+        return report
+    if figure:
+        head += [f"![{title}]({figure})", ""]
+    sections, tables = [], []
+    for profile, data in groups(runs):
+        chosen = group_runs(runs, profile, data)
+        md, tex, stats = _group_section(layout, paper, conf, chosen, profile, data)
+        sections.append(md)
+        tables.append(tex)
+        report.stats[(profile, data)] = stats
+        report.runs += len(chosen)
+    report.markdown = "\n".join(head + sections)
+    report.latex += "\n".join(tables)
+    return report

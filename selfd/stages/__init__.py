@@ -1,0 +1,12 @@
+"""Pipeline stages and their content-addressed cache (DESIGN.md section 9).
+
+Importing this package registers every stage. Adding one is a function decorated with
+`@stage(name, version)` in its own module, imported here.
+"""
+from selfd.stages import evaluate, prepare, statistics, train  # noqa: F401  (registers the stages)
+from selfd.stages.cache import LOG, MANIFEST, Cache
+from selfd.stages.evaluate import METRICS
+from selfd.stages.registry import STAGES, Node, Stage, StageContext, get_stage, stage
+
+__all__ = ["LOG", "MANIFEST", "METRICS", "STAGES", "Cache", "Node", "Stage", "StageContext",
+           "get_stage", "stage"]

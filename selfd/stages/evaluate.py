@@ -1,0 +1,48 @@
+"""evaluate: open-loop metrics of a trained planner on a prepared store's labelled samples.
+
+Config: {"subsets": {name: "column==value"}} (condition subsets beside "all").
+Inputs: "checkpoint" (a train entry), "data" (a prepare entry). Output: metrics.json,
+{subset: {"ade", "fde", "coll", "n"}} as written by selfd.evaluate.metrics.write_json.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from selfd.data.dataset import SampleDataset
+from selfd.data.schema import META_COLUMNS
+from selfd.data.store import Store
+from selfd.errors import SelfdError
+from selfd.evaluate.metrics import evaluate_open_loop, write_json
+from selfd.evaluate.predict import predict
+from selfd.stages.prepare import open_store
+from selfd.stages.registry import StageContext, stage
+from selfd.stages.train import load_planner
+
+METRICS = "metrics.json"
+
+
+def evaluate_planner(model: torch.nn.Module, store: Store, subsets: dict[str, str],
+                     ctx: StageContext | None = None) -> dict[str, dict[str, float]]:
+    """ADE / FDE / collision rate of `model` on every labelled sample of `store`, per subset."""
+    ctx = ctx or StageContext()
+    size = tuple(model.cfg.image_size)
+    if (store.width, store.height) != size:
+        raise SelfdError(f"{store.path}: frames are {store.width}x{store.height} but the planner was "
+                         f"trained on {size[0]}x{size[1]} (evaluate at the profile it was trained at)")
+    rows = np.flatnonzero(store.labelled)
+    if not len(rows):
+        raise SelfdError(f"{store.path}: no labelled samples to evaluate on")
+    pred = predict(model, SampleDataset(store, rows), ctx.eval_batch_size, ctx.device)
+    meta = store.index.iloc[rows][list(META_COLUMNS)].reset_index(drop=True)
+    agents = [store.agents(i) for i in rows]
+    return evaluate_open_loop(pred["waypoints"], store.waypoints[rows], agents, meta, subsets)
+
+
+@stage("evaluate", version="1")
+def evaluate_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
+    metrics = evaluate_planner(load_planner(inputs["checkpoint"]), open_store(inputs["data"]),
+                               config["subsets"], ctx)
+    write_json(metrics, out / METRICS)

@@ -1,0 +1,101 @@
+"""A cell's resolved config -> the stage nodes it needs (its chain) and what it logs.
+
+A table's `cell` names the builder. Nodes are content-addressed, so the same prepare or
+train asked for by two cells (or two tables) is one node, computed once. Adding a kind of
+cell is one builder function registered in CELL_KINDS.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from selfd.errors import SelfdError
+from selfd.stages import Node
+
+# Options of a dataset entry (conf/data/*.yaml) that are not selfd.data.prepare options
+_NOT_PREPARE = ("camera", "train", "val")
+# conf/train/*.yaml keys that belong to the loss, not to TrainConfig
+_LOSS_KEYS = ("lambda_quality", "quality_tau")
+
+
+@dataclass
+class CellPlan:
+    nodes: dict[str, Node] = field(default_factory=dict)  # role -> node, every stage of the cell
+    metrics: dict[str, Node] = field(default_factory=dict)  # metric prefix -> node with metrics.json
+
+    def add(self, role: str, node: Node) -> Node:
+        self.nodes[role] = node
+        return node
+
+
+def dataset_entry(cfg: dict, name: str) -> dict:
+    datasets = cfg["data"]["datasets"]
+    if name not in datasets:
+        raise SelfdError(f"unknown dataset {name!r} for data={cfg['data']['family']}; "
+                         f"known: {', '.join(datasets)}")
+    return datasets[name]
+
+
+def prepare_node(cfg: dict, dataset: str, split: str) -> Node:
+    """The prepare stage of one split: the dataset entry, its per-split options and the profile's size."""
+    entry = dataset_entry(cfg, dataset)
+    options = {k: v for k, v in entry.items() if k not in _NOT_PREPARE} | entry.get(split, {})
+    if "root" in options and not options["root"]:
+        raise SelfdError(f"dataset {dataset!r} (data={cfg['data']['family']}) has no root: "
+                         f"set it with data.roots.<name>=<path> (conf/data/{cfg['data']['family']}.yaml)")
+    profile = cfg["profile"]
+    samples = (profile.get("samples") or {}).get(split)
+    config = {"split": split, "size": list(profile["image_size"]), "scale": profile["scale"],
+              "samples": samples, "seed": cfg["data"]["seed"], "encoding": cfg["data"]["encoding"]} | options
+    return Node("prepare", config, label=f"prepare {dataset}/{split}")
+
+
+def train_node(cfg: dict, data: Node, label: str, init: Node | None = None) -> Node:
+    """The train stage of cfg's model and recipe on `data` (starting from `init`'s weights)."""
+    model = dict(cfg["model"])
+    model["camera"] = dataset_entry(cfg, cfg["source"])["camera"] if model["kind"] == "cil" else None
+    recipe = {k: v for k, v in cfg["train"].items() if k not in _LOSS_KEYS} | {"seed": cfg["seed"]}
+    loss = {k: cfg["train"][k] for k in _LOSS_KEYS}
+    inputs = {"data": data.ref} | ({"init": init.ref} if init else {})
+    return Node("train", {"planner": model, "train": recipe, "loss": loss}, inputs, label=label)
+
+
+def evaluate_node(cfg: dict, checkpoint_ref: str, data_ref: str, label: str) -> Node:
+    """The evaluate stage of a train entry on a prepared store, over cfg's condition subsets."""
+    return Node("evaluate", {"subsets": cfg["subsets"]}, {"checkpoint": checkpoint_ref, "data": data_ref},
+                label=label)
+
+
+def supervised(cfg: dict, name: str) -> CellPlan:
+    """Train on the source's train split; evaluate on each target's val split."""
+    plan = CellPlan()
+    data = plan.add(f"prepare.{cfg['source']}.train", prepare_node(cfg, cfg["source"], "train"))
+    model = plan.add("train", train_node(cfg, data, f"train {name}"))
+    for target in cfg["targets"]:
+        val = plan.add(f"prepare.{target}.val", prepare_node(cfg, target, "val"))
+        plan.metrics[target] = plan.add(f"evaluate.{target}",
+                                        evaluate_node(cfg, model.ref, val.ref, f"evaluate {name} on {target}"))
+    return plan
+
+
+def statistics(cfg: dict, name: str) -> CellPlan:
+    """Scene counts of the source dataset over the table's splits."""
+    plan = CellPlan()
+    source, table = cfg["source"], cfg["table"]
+    stores = {split: plan.add(f"prepare.{source}.{split}", prepare_node(cfg, source, split))
+              for split in table["splits"]}
+    node = Node("statistics", {"conditions": table["conditions"]}, {s: n.ref for s, n in stores.items()},
+                label=f"statistics {source}")
+    plan.metrics[source] = plan.add("statistics", node)
+    return plan
+
+
+CELL_KINDS: dict[str, Callable[[dict, str], CellPlan]] = {"supervised": supervised, "statistics": statistics}
+
+
+def build_cell(cfg: dict, name: str) -> CellPlan:
+    kind = cfg["table"].get("cell")
+    if kind not in CELL_KINDS:
+        raise SelfdError(f"table {cfg['table']['name']!r}: unknown cell kind {kind!r}; "
+                         f"known: {', '.join(CELL_KINDS)}")
+    return CELL_KINDS[kind](cfg, name)

@@ -1,0 +1,83 @@
+"""Logging cells as MLflow child runs, each as soon as the last of its stages is done."""
+from __future__ import annotations
+
+import json
+import math
+import tempfile
+from pathlib import Path
+
+from selfd.errors import SelfdError
+from selfd.stages import METRICS, Cache, Node
+from selfd.sweep.cells import Cell
+from selfd.sweep.executors import describe
+
+
+class CellFailed(SelfdError):
+    """Raised inside a cell's run so the tracker marks it FAILED."""
+
+
+def cell_metrics(cell: Cell, cache: Cache) -> dict[str, float]:
+    """"<prefix>/<subset>/<metric>" from the metrics.json of the cell's metric stages
+    (NaN / null, e.g. a condition subset with no samples, is left out)."""
+    metrics = {}
+    for prefix, node in cell.plan.metrics.items():
+        data = json.loads((cache.path(node.ref) / METRICS).read_text())
+        for subset, values in data.items():
+            metrics.update({f"{prefix}/{subset}/{name}": float(v) for name, v in values.items()
+                            if v is not None and math.isfinite(float(v))})
+    return metrics
+
+
+def cell_tags(cell: Cell) -> dict[str, str]:
+    """The cell's identity and stage keys (the tracker adds git_commit itself)."""
+    cfg = cell.config
+    tags = {"table": cell.table, "row": cell.row, "seed": str(cell.seed), "profile": cfg["profile"]["name"],
+            "data": cfg["data"]["family"], "cell_key": cell.key}
+    return tags | {f"stage.{role}": node.key for role, node in cell.plan.nodes.items()}
+
+
+def log_cell(tracker, parent: str, cell: Cell, cache: Cache, error: str | None) -> dict:
+    """One child run (params: the cell config): FINISHED with its metrics, or FAILED with `error`."""
+    metrics = {}
+    try:
+        with tracker.cell(parent, cell.run_name, cell.identity, cell_tags(cell)) as run:
+            if error:
+                raise CellFailed(error)
+            metrics = cell_metrics(cell, cache)
+            run.log_metrics(metrics)
+            with tempfile.TemporaryDirectory() as tmp:
+                path = Path(tmp) / f"{cell.row}-seed{cell.seed}-metrics.json"
+                path.write_text(json.dumps(metrics, indent=2, sort_keys=True))
+                run.log_artifact(str(path))
+    except CellFailed:
+        pass
+    return metrics
+
+
+class CellLogger:
+    """Called with every finished node; logs a cell once all its nodes are done or one failed."""
+
+    def __init__(self, cells: list[Cell], trackers: dict, parents: dict, cache: Cache):
+        self.waiting = {id(c): {n.ref for n in c.plan.nodes.values()} for c in cells}
+        self.readers: dict[str, list[Cell]] = {}
+        for c in cells:
+            for n in c.plan.nodes.values():
+                self.readers.setdefault(n.ref, []).append(c)
+        self.trackers, self.parents, self.cache = trackers, parents, cache
+        self.logged: list[tuple[Cell, dict]] = []  # FINISHED cells with their metrics
+        self.failed: list[str] = []  # "<table> <run name>: <error>"
+
+    def __call__(self, node: Node, hit: bool, error: Exception | None) -> None:
+        for cell in self.readers.get(node.ref, []):
+            if id(cell) not in self.waiting:
+                continue  # logged already (an earlier node failed)
+            self.waiting[id(cell)].discard(node.ref)
+            if error is None and self.waiting[id(cell)]:
+                continue
+            del self.waiting[id(cell)]
+            message = describe(error) if error is not None else None
+            metrics = log_cell(self.trackers[cell.table], self.parents[cell.table], cell, self.cache, message)
+            if message:
+                self.failed.append(f"{cell.table} {cell.run_name}: {message}")
+            else:
+                self.logged.append((cell, metrics))

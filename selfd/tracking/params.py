@@ -1,0 +1,87 @@
+"""Turning a resolved cell config into MLflow params and tags (plain Python, no MLflow import).
+
+MLflow params are immutable strings: keys of at most 250 characters drawn from letters, digits
+and `_ - . / : space`, values of at most 6000 characters. Nested configs become dotted keys.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import re
+import subprocess
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from selfd.errors import SelfdError
+
+MAX_KEY = 250
+MAX_PARAM_VALUE = 6000
+MAX_TAG_VALUE = 8000
+_BAD_KEY_CHARS = re.compile(r"[^\w.\-/: ]")
+
+
+def _text(value) -> str:
+    """A param/tag value as text: sequences and mappings as JSON (stable), the rest via str()."""
+    if isinstance(value, Mapping):
+        return json.dumps(dict(value), sort_keys=True, default=str)
+    if isinstance(value, Sequence) and not isinstance(value, (str, bytes)):
+        return json.dumps(list(value), sort_keys=True, default=str)
+    return str(value)
+
+
+def clip(text: str, limit: int) -> str:
+    """`text` cut to `limit` characters, saying so at the end (MLflow refuses longer values)."""
+    if len(text) <= limit:
+        return text
+    marker = f"...[truncated, {len(text)} chars]"
+    return text[: limit - len(marker)] + marker
+
+
+def clean_key(key: str) -> str:
+    """A key MLflow accepts: characters it refuses become `_`; too long is an error."""
+    key = _BAD_KEY_CHARS.sub("_", str(key))
+    if not key or len(key) > MAX_KEY:
+        raise SelfdError(f"tracking key {key[:60]!r}...: must be 1 to {MAX_KEY} characters")
+    return key
+
+
+def flatten_params(config, prefix: str = "") -> dict[str, str]:
+    """{"a": {"b": 1}, "c": [1, 2]} -> {"a.b": "1", "c": "[1, 2]"}; dataclasses count as dicts."""
+    if dataclasses.is_dataclass(config) and not isinstance(config, type):
+        config = dataclasses.asdict(config)
+    if not isinstance(config, Mapping):
+        raise SelfdError(f"cell config of type {type(config).__name__}: expected a mapping")
+    flat: dict[str, str] = {}
+    for key, value in config.items():
+        name = f"{prefix}.{key}" if prefix else str(key)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            value = dataclasses.asdict(value)
+        if isinstance(value, Mapping) and value:
+            flat.update(flatten_params(value, name))
+        else:
+            flat[clean_key(name)] = clip(_text(value), MAX_PARAM_VALUE)
+    return flat
+
+
+def clean_tags(tags: Mapping | None) -> dict[str, str]:
+    """Tags as MLflow strings (keys cleaned, values clipped)."""
+    return {clean_key(k): clip(_text(v), MAX_TAG_VALUE) for k, v in (tags or {}).items()}
+
+
+@functools.lru_cache(maxsize=None)
+def git_commit(cwd: str | None = None) -> str:
+    """HEAD's commit of the selfd checkout (not of the working directory), `+dirty` when tracked
+    files differ from it; "unknown" when selfd is not installed from a repository."""
+    cwd = cwd or str(Path(__file__).resolve().parent)
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, timeout=30)
+    try:
+        head = git("rev-parse", "HEAD")
+        if head.returncode != 0:
+            return "unknown"
+        dirty = git("diff", "--quiet", "HEAD").returncode != 0
+    except (OSError, subprocess.TimeoutExpired):
+        return "unknown"
+    return head.stdout.strip() + ("+dirty" if dirty else "")

@@ -1,0 +1,225 @@
+"""The Tracker: one MLflow experiment per table, a parent run per sweep, a child run per cell.
+
+Create the Tracker in the sweep's parent process before workers start: that creates the SQLite
+database and the experiment once (parallel workers racing to create them get `database is
+locked`, mlflow #4123). The Tracker pickles to (uri, experiment) and reconnects in a worker.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+from selfd.errors import SelfdError
+from selfd.tracking.params import clean_tags, clip, flatten_params, git_commit, MAX_TAG_VALUE
+
+DEFAULT_URI = "sqlite:///mlflow.db"
+PARENT_TAG = "mlflow.parentRunId"
+END_STATUSES = ("FINISHED", "FAILED", "KILLED")
+_BATCH = 100  # MLflow's limit on params (and tags) per log_batch call
+_LOCK_RETRIES = 5
+
+
+class Terminated(SystemExit):
+    """SIGTERM arrived inside a cell: it is marked KILLED and the process exits with 128 + 15."""
+
+
+def sqlite_path(uri: str) -> Path | None:
+    """The database file of a `sqlite:///path` URI, None for other URIs."""
+    if not uri.startswith("sqlite:///"):
+        return None
+    return Path(uri[len("sqlite:///"):]).resolve()
+
+
+def _client(uri: str):
+    # No connection pool: forked workers then share no open SQLite connection with the parent.
+    os.environ.setdefault("MLFLOW_SQLALCHEMYSTORE_POOLCLASS", "NullPool")
+    os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")  # a benchmark suite phones no one
+    logging.getLogger("mlflow.store.db.utils").setLevel(logging.WARNING)  # one line per worker
+    from mlflow.tracking import MlflowClient
+    return MlflowClient(tracking_uri=uri)
+
+
+def _retry(call, *args, **kwargs):
+    """Run a write; on SQLite's `database is locked` wait a little and try again."""
+    for attempt in range(_LOCK_RETRIES):
+        try:
+            return call(*args, **kwargs)
+        except Exception as exc:  # MlflowException wraps the OperationalError
+            if "database is locked" not in str(exc) or attempt == _LOCK_RETRIES - 1:
+                raise
+            time.sleep(0.2 * 2 ** attempt)
+
+
+@contextlib.contextmanager
+def _sigterm_raises():
+    """Inside the block SIGTERM raises Terminated (main thread only: signals go there)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Terminated(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+class CellRun:
+    """The child run of one cell and seed, handed out by `Tracker.cell`."""
+
+    def __init__(self, client, run_id: str):
+        self._client, self.run_id = client, run_id
+
+    def log_metrics(self, metrics: dict[str, float], step: int = 0) -> None:
+        """Metrics named `<target>/<subset>/<metric>`; None counts as NaN (a subset with no samples)."""
+        from mlflow.entities import Metric
+        now = int(time.time() * 1000)
+        items = [Metric(k, float("nan") if v is None else float(v), now, step) for k, v in metrics.items()]
+        for i in range(0, len(items), 1000):
+            _retry(self._client.log_batch, self.run_id, metrics=items[i:i + 1000])
+
+    def set_tags(self, tags: dict) -> None:
+        from mlflow.entities import RunTag
+        items = [RunTag(k, v) for k, v in clean_tags(tags).items()]
+        for i in range(0, len(items), _BATCH):
+            _retry(self._client.log_batch, self.run_id, tags=items[i:i + _BATCH])
+
+    def log_params(self, params: dict) -> None:
+        """A resolved config, flattened to dotted keys (MLflow params cannot change once logged)."""
+        from mlflow.entities import Param
+        items = [Param(k, v) for k, v in flatten_params(params).items()]
+        for i in range(0, len(items), _BATCH):
+            _retry(self._client.log_batch, self.run_id, params=items[i:i + _BATCH])
+
+    def log_artifact(self, path: str | Path, artifact_path: str | None = None) -> None:
+        """Copy a small file (metrics JSON, a figure) into the run's artefacts."""
+        if not Path(path).is_file():
+            raise SelfdError(f"{path}: artefact to log does not exist")
+        self._client.log_artifact(self.run_id, str(path), artifact_path)
+
+
+class Tracker:
+    """MLflow tracking of one table's experiment (`selfd/<table>`) at `uri`."""
+
+    def __init__(self, uri: str = DEFAULT_URI, experiment: str | None = None):
+        if not experiment:
+            raise SelfdError("Tracker: an experiment name is required (e.g. selfd/architecture)")
+        self.uri, self.experiment = uri, experiment
+        self._pid, self._conn = None, None
+        self.experiment_id = self._ensure_experiment()
+
+    def __getstate__(self):
+        return {"uri": self.uri, "experiment": self.experiment, "experiment_id": self.experiment_id}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state, _pid=None, _conn=None)
+
+    @property
+    def client(self):
+        """An MlflowClient for this process (a forked or unpickled copy opens its own)."""
+        if self._pid != os.getpid():
+            self._conn, self._pid = _client(self.uri), os.getpid()
+        return self._conn
+
+    def _ensure_experiment(self) -> str:
+        found = self.client.get_experiment_by_name(self.experiment)
+        if found is None:
+            db = sqlite_path(self.uri)
+            where = str(db.parent / "mlartifacts" / self.experiment.replace("/", "_")) if db else None
+            try:
+                return _retry(self.client.create_experiment, self.experiment, artifact_location=where)
+            except Exception:  # another process created it first
+                found = self.client.get_experiment_by_name(self.experiment)
+                if found is None:
+                    raise
+        if found.lifecycle_stage == "deleted":
+            self.client.restore_experiment(found.experiment_id)
+        return found.experiment_id
+
+    def _default_tags(self, tags: dict | None) -> dict:
+        commit = git_commit()
+        return {"git_commit": commit, "mlflow.source.git.commit": commit, **(tags or {})}
+
+    def start_sweep(self, name: str, tags: dict | None = None) -> str:
+        """Open the parent run of one sweep invocation; returns its run id."""
+        run = _retry(self.client.create_run, self.experiment_id, run_name=name,
+                     tags=clean_tags(self._default_tags(tags)))
+        return run.info.run_id
+
+    def end_sweep(self, parent_run_id: str, status: str = "FINISHED") -> None:
+        """Close the parent; children still RUNNING (their worker died) become KILLED."""
+        if status not in END_STATUSES:
+            raise SelfdError(f"end_sweep status {status!r}: expected one of {', '.join(END_STATUSES)}")
+        for run in self._search(f"tags.`{PARENT_TAG}` = '{parent_run_id}' AND attributes.status = 'RUNNING'"):
+            _retry(self.client.set_terminated, run.info.run_id, "KILLED")
+        _retry(self.client.set_terminated, parent_run_id, status)
+
+    @contextlib.contextmanager
+    def sweep(self, name: str, tags: dict | None = None):
+        """`with tracker.sweep(name) as parent_id:` — FINISHED, or FAILED/KILLED on the way out."""
+        parent = self.start_sweep(name, tags)
+        status = "FAILED"
+        try:
+            yield parent
+            status = "FINISHED"
+        except (KeyboardInterrupt, SystemExit):
+            status = "KILLED"
+            raise
+        finally:
+            self.end_sweep(parent, status)
+
+    @contextlib.contextmanager
+    def cell(self, parent_run_id: str, run_name: str, params: dict, tags: dict | None = None):
+        """A child run for one cell and seed; FINISHED if the block returns, FAILED on an
+        exception, KILLED on KeyboardInterrupt or SIGTERM (the exception is re-raised)."""
+        child_tags = self._default_tags(tags)
+        child_tags[PARENT_TAG] = parent_run_id
+        created = _retry(self.client.create_run, self.experiment_id, run_name=run_name,
+                         tags=clean_tags(child_tags))
+        run = CellRun(self.client, created.info.run_id)
+        status = "KILLED"
+        try:
+            with _sigterm_raises():
+                run.log_params(params)
+                yield run
+            status = "FINISHED"
+        except Exception as exc:
+            status = "FAILED"
+            run.set_tags({"error": clip(f"{type(exc).__name__}: {exc}", MAX_TAG_VALUE)})
+            raise
+        finally:
+            _retry(self.client.set_terminated, run.run_id, status)
+
+    def _search(self, filter_string: str, max_results: int | None = None) -> list:
+        runs, token = [], None
+        while True:
+            page = self.client.search_runs([self.experiment_id], filter_string,
+                                           max_results=max_results or 1000, page_token=token)
+            runs.extend(page)
+            token = page.token
+            if not token or (max_results and len(runs) >= max_results):
+                return runs
+
+    @staticmethod
+    def _check_key(cell_key: str) -> str:
+        if not cell_key or "'" in cell_key or "\\" in cell_key:
+            raise SelfdError(f"cell_key {cell_key!r}: must be non-empty, without quotes or backslashes")
+        return cell_key
+
+    def finished_cell(self, cell_key: str) -> bool:
+        """Whether a FINISHED child run with tag cell_key exists in this experiment."""
+        flt = f"tags.cell_key = '{self._check_key(cell_key)}' AND attributes.status = 'FINISHED'"
+        return bool(self._search(flt, max_results=1))
+
+    def finished_cells(self) -> set[str]:
+        """The cell_key of every FINISHED child run (one query for a whole table)."""
+        runs = self._search("attributes.status = 'FINISHED'")
+        return {r.data.tags["cell_key"] for r in runs if "cell_key" in r.data.tags}

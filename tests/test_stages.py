@@ -1,0 +1,153 @@
+"""The stage cache: content keys, compute once, completion marker, locks, resume, and the
+statistics stage. Toy stages keep these fast; the real ones run in tests/test_sweep.py."""
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from selfd.errors import SelfdError
+from selfd.stages import MANIFEST, Cache, Node, StageContext, stage
+from selfd.stages.statistics import scene_counts
+
+CTX = StageContext()
+CALLS: list[str] = []
+
+
+@stage("toy", version="1")
+def toy_stage(config, inputs, out, ctx):
+    CALLS.append(config["name"])
+    text = config["name"] + "".join((p / "value.txt").read_text() for p in inputs.values())
+    (out / "value.txt").write_text(text)
+    if config.get("fail"):
+        raise SelfdError("toy: asked to fail")
+
+
+@stage("toy_resumable", version="1", resumable=True)
+def toy_resumable(config, inputs, out, ctx):
+    """Dies after writing a partial file the first time; the second attempt sees it."""
+    partial = out / "partial.txt"
+    if not partial.exists():
+        partial.write_text("half")
+        raise KeyboardInterrupt  # like a kill: nothing after this runs
+    (out / "value.txt").write_text("resumed from " + partial.read_text())
+
+
+def events(cache: Cache, event: str) -> list[dict]:
+    return [e for e in cache.events() if e["event"] == event]
+
+
+def test_key_depends_on_config_inputs_and_version(monkeypatch):
+    a, b = Node("toy", {"name": "a"}), Node("toy", {"name": "a"}, label="other label")
+    assert a.key == b.key and a == b and len({a, b}) == 1
+    assert Node("toy", {"name": "b"}).key != a.key
+    assert Node("toy", {"name": "a"}, {"x": "toy/123"}).key != a.key
+    assert Node("toy", {"name": "a", "n": [1, 2]}).key == Node("toy", {"n": [1, 2], "name": "a"}).key
+    from selfd.stages import registry
+    monkeypatch.setitem(registry.STAGES, "toy", registry.Stage("toy", "2", toy_stage))
+    assert Node("toy", {"name": "a"}).key != a.key  # a new code version never reads old results
+    with pytest.raises(SelfdError, match="not plain JSON"):
+        _ = Node("toy", {"name": object()}).key
+
+
+def test_compute_once_then_hit_and_inputs_are_read(tmp_path):
+    cache, CALLS[:] = Cache(tmp_path), []
+    up = Node("toy", {"name": "up"})
+    down = Node("toy", {"name": "down"}, {"up": up.ref})
+    with pytest.raises(SelfdError, match="is not computed"):
+        cache.ensure(down, CTX)
+    assert cache.ensure(up, CTX) is False and cache.ensure(down, CTX) is False
+    assert cache.ensure(down, CTX) is True
+    assert (cache.path(down.ref) / "value.txt").read_text() == "downup"
+    assert CALLS == ["up", "down"]
+    assert [e["key"] for e in events(cache, "computed")] == [up.key, down.key]
+    manifest = cache.manifest(down.ref)
+    assert manifest["inputs"] == {"up": up.ref} and manifest["config"] == {"name": "down"}
+    assert cache.find("toy", down.key[:6]) == cache.path(down.ref)
+
+
+def test_entry_without_manifest_is_recomputed_and_failures_leave_nothing_complete(tmp_path):
+    cache, CALLS[:] = Cache(tmp_path), []
+    node = Node("toy", {"name": "x"})
+    half = cache.path(node.ref)
+    half.mkdir(parents=True)
+    (half / "value.txt").write_text("half-written")  # what an in-place writer leaves on a kill
+    assert not cache.complete(node.ref)
+    cache.ensure(node, CTX)
+    assert (half / "value.txt").read_text() == "x" and CALLS == ["x"]
+
+    bad = Node("toy", {"name": "y", "fail": True})
+    with pytest.raises(SelfdError, match="asked to fail"):
+        cache.ensure(bad, CTX)
+    assert not cache.complete(bad.ref) and not cache.path(bad.ref).exists()
+    assert events(cache, "failed")[0]["key"] == bad.key
+
+
+def test_resumable_stage_continues_its_temp_dir_others_start_clean(tmp_path):
+    cache = Cache(tmp_path)
+    node = Node("toy_resumable", {"name": "r"})
+    with pytest.raises(KeyboardInterrupt):
+        cache.ensure(node, CTX)
+    assert not cache.complete(node.ref)
+    cache.ensure(node, CTX)
+    assert (cache.path(node.ref) / "value.txt").read_text() == "resumed from half"
+    assert [e["resumed"] for e in events(cache, "started")] == [False, True]
+    assert not list(cache.path(node.ref).parent.glob(".tmp-*"))
+
+    plain = Node("toy", {"name": "p"})
+    stale = cache.path(plain.ref).with_name(f".tmp-{plain.key}")
+    stale.mkdir(parents=True)
+    (stale / "junk").write_text("from a died attempt")
+    cache.ensure(plain, CTX)
+    assert not (cache.path(plain.ref) / "junk").exists()
+
+
+def _ensure_in_child(root: str, barrier) -> None:
+    barrier.wait()
+    Cache(root).ensure(Node("toy_slow", {"name": "shared"}), CTX)
+
+
+@stage("toy_slow", version="1")
+def toy_slow(config, inputs, out, ctx):
+    import time
+    time.sleep(0.5)  # long enough that both workers ask for the key while it is computed
+    (out / "pid").write_text(str(os.getpid()))
+
+
+def test_two_processes_compute_a_shared_key_once(tmp_path):
+    mp = multiprocessing.get_context("fork")  # the children see this module's toy stages
+    barrier = mp.Barrier(2)
+    workers = [mp.Process(target=_ensure_in_child, args=(str(tmp_path), barrier)) for _ in range(2)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join(30)
+    assert [w.exitcode for w in workers] == [0, 0]
+    cache = Cache(tmp_path)
+    assert len(events(cache, "started")) == 1 and len(events(cache, "computed")) == 1
+    assert len(events(cache, "hit")) == 1
+    assert {e["pid"] for e in cache.events()} == {w.pid for w in workers}
+
+
+def test_scene_counts_count_scenes_not_frames():
+    index = pd.DataFrame({
+        "dataset": ["a"] * 6, "split": ["train", "train", "train", "val", "val", "val"],
+        "scene": [0, 0, 1, 0, 0, 1],
+        "time_of_day": ["night", "night", "day", "day", "day", "night"],
+        "weather": ["rain", "rain", "clear", "clear", "clear", "clear"]})
+    counts = scene_counts(index, {"night": "time_of_day==night", "rainy": "weather==rain"})
+    assert counts == {"total_scenes": 4, "night_scenes": 2, "rainy_scenes": 1}
+    with pytest.raises(SelfdError, match="column==value"):
+        scene_counts(index, {"bad": "no_such_column==1"})
+
+
+def test_stage_log_lines_are_json(tmp_path):
+    cache = Cache(tmp_path)
+    cache.ensure(Node("toy", {"name": "j"}), CTX)
+    lines = Path(tmp_path, "stage_log.jsonl").read_text().splitlines()
+    assert all({"stage", "key", "event", "pid", "time"} <= set(json.loads(line)) for line in lines)
+    assert (cache.path(Node("toy", {"name": "j"}).ref) / MANIFEST).is_file()

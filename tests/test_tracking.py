@@ -1,0 +1,163 @@
+"""Tracker on a temporary SQLite database: nesting, statuses, finished cells, parallel workers."""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import time
+from dataclasses import dataclass
+
+import pytest
+
+from selfd.errors import SelfdError
+from selfd.tracking import Tracker, flatten_params, load_runs
+from selfd.tracking.params import MAX_PARAM_VALUE
+
+FORK = multiprocessing.get_context("fork")
+
+
+@pytest.fixture(scope="module")
+def uri(tmp_path_factory):
+    """One database for the module (creating it costs seconds); each test its own experiment."""
+    return f"sqlite:///{tmp_path_factory.mktemp('mlflow')}/mlflow.db"
+
+
+def _status(tracker: Tracker, run_name: str) -> list[str]:
+    runs = tracker.client.search_runs([tracker.experiment_id], f"attributes.run_name = '{run_name}'")
+    return [r.info.status for r in runs]
+
+
+def test_round_trip_parent_and_two_children(uri, tmp_path):
+    tracker = Tracker(uri, "selfd/round_trip")
+    parent = tracker.start_sweep("sweep", {"table": "round_trip"})
+    params = {"model": {"kind": "bev_multi", "lr": 0.001}, "targets": ["a", "b"], "long": "x" * 7000}
+    artefact = tmp_path / "metrics.json"
+    artefact.write_text('{"ade": 1.5}')
+    for seed, ade in enumerate([1.5, 2.5]):
+        tags = {"table": "round_trip", "row": "bev", "seed": seed, "cell_key": f"key{seed}"}
+        with tracker.cell(parent, f"bev/seed{seed}", params, tags) as run:
+            run.log_metrics({"nuscenes_singapore/all/ade": ade, "nuscenes_singapore/night/ade": None})
+            run.log_artifact(artefact)
+    tracker.end_sweep(parent)
+
+    runs = load_runs(uri, "round_trip")
+    assert len(runs) == 2 and set(runs["parent_run_id"]) == {parent}
+    assert list(runs["metrics.nuscenes_singapore/all/ade"]) == [1.5, 2.5]
+    assert runs["metrics.nuscenes_singapore/night/ade"].isna().all()
+    assert list(runs["tags.seed"]) == ["0", "1"] and list(runs["tags.row"]) == ["bev", "bev"]
+    assert runs["tags.git_commit"].str.len().min() > 0
+    assert runs.loc[0, "params.model.lr"] == "0.001" and runs.loc[0, "params.targets"] == '["a", "b"]'
+    assert len(runs.loc[0, "params.long"]) == MAX_PARAM_VALUE
+    assert _status(tracker, "sweep") == ["FINISHED"]
+    art_dir = tracker.client.get_run(runs.loc[0, "run_id"]).info.artifact_uri
+    assert os.path.isfile(os.path.join(art_dir.removeprefix("file://"), "metrics.json"))
+
+
+def test_exception_marks_the_cell_failed(uri):
+    tracker = Tracker(uri, "selfd/failing")
+    parent = tracker.start_sweep("sweep")
+    with pytest.raises(ValueError, match="boom"):
+        with tracker.cell(parent, "broken", {"a": 1}, {"cell_key": "k1", "row": "r"}):
+            raise ValueError("boom")
+    assert _status(tracker, "broken") == ["FAILED"]
+    assert not tracker.finished_cell("k1")
+    assert load_runs(uri, "failing").empty
+
+
+def test_keyboard_interrupt_marks_the_cell_killed(uri):
+    tracker = Tracker(uri, "selfd/interrupted")
+    parent = tracker.start_sweep("sweep")
+    with pytest.raises(KeyboardInterrupt):
+        with tracker.cell(parent, "stopped", {}, {"cell_key": "k"}):
+            raise KeyboardInterrupt
+    assert _status(tracker, "stopped") == ["KILLED"]
+
+
+def test_finished_cell_only_after_success(uri):
+    tracker = Tracker(uri, "selfd/finished")
+    parent = tracker.start_sweep("sweep")
+    with tracker.cell(parent, "ok", {}, {"cell_key": "abc123"}):
+        assert not tracker.finished_cell("abc123")  # still RUNNING
+    assert tracker.finished_cell("abc123") and not tracker.finished_cell("other")
+    assert tracker.finished_cells() == {"abc123"}
+    with pytest.raises(SelfdError, match="cell_key"):
+        tracker.finished_cell("a'b")
+
+
+def _log_one_cell(tracker: Tracker, parent: str, index: int) -> str:
+    with tracker.cell(parent, f"worker{index}", {"i": index}, {"cell_key": f"w{index}", "row": "r"}) as run:
+        run.log_metrics({"t/all/ade": float(index)})
+    return run.run_id
+
+
+def test_two_worker_processes_log_to_one_database(uri):
+    tracker = Tracker(uri, "selfd/parallel")  # database and experiment exist before the workers
+    parent = tracker.start_sweep("sweep")
+    with FORK.Pool(2) as pool:
+        ids = pool.starmap(_log_one_cell, [(tracker, parent, 0), (tracker, parent, 1)])
+    tracker.end_sweep(parent)
+    runs = load_runs(uri, "parallel")
+    assert sorted(runs["run_id"]) == sorted(ids)
+    assert sorted(runs["metrics.t/all/ade"]) == [0.0, 1.0]
+
+
+def _cell_forever(tracker: Tracker, parent: str, name: str, die: bool) -> None:
+    with tracker.cell(parent, name, {}, {"cell_key": name}):
+        if die:
+            os._exit(3)  # a worker that vanishes without cleaning up (like SIGKILL)
+        time.sleep(60)
+
+
+def _wait_running(tracker: Tracker, name: str) -> None:
+    for _ in range(200):
+        if _status(tracker, name) == ["RUNNING"]:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"{name} never started")
+
+
+def test_sigterm_marks_the_cell_killed(uri):
+    tracker = Tracker(uri, "selfd/terminated")
+    parent = tracker.start_sweep("sweep")
+    worker = FORK.Process(target=_cell_forever, args=(tracker, parent, "victim", False))
+    worker.start()
+    _wait_running(tracker, "victim")
+    time.sleep(0.2)  # inside the block, past the param logging
+    os.kill(worker.pid, signal.SIGTERM)
+    worker.join(20)
+    assert worker.exitcode == 128 + signal.SIGTERM
+    assert _status(tracker, "victim") == ["KILLED"]
+
+
+def test_end_sweep_marks_cells_of_dead_workers_killed(uri):
+    tracker = Tracker(uri, "selfd/dead_worker")
+    parent = tracker.start_sweep("sweep")
+    worker = FORK.Process(target=_cell_forever, args=(tracker, parent, "ghost", True))
+    worker.start()
+    worker.join(20)
+    assert _status(tracker, "ghost") == ["RUNNING"]
+    tracker.end_sweep(parent, "FAILED")
+    assert _status(tracker, "ghost") == ["KILLED"] and _status(tracker, "sweep") == ["FAILED"]
+    with pytest.raises(SelfdError, match="status"):
+        tracker.end_sweep(parent, "DONE")
+
+
+def test_load_runs_without_a_database_creates_none(tmp_path):
+    assert load_runs(f"sqlite:///{tmp_path}/absent.db", "architecture").empty
+    assert not (tmp_path / "absent.db").exists()
+
+
+@dataclass
+class _Recipe:
+    epochs: int = 2
+    size: tuple = (48, 32)
+
+
+def test_flatten_params():
+    flat = flatten_params({"train": _Recipe(), "model": {"kind": "cil", "extra": {}}, "bad key!": None})
+    assert flat == {"train.epochs": "2", "train.size": "[48, 32]", "model.kind": "cil",
+                    "model.extra": "{}", "bad key_": "None"}
+    with pytest.raises(SelfdError, match="mapping"):
+        flatten_params([1, 2])
+    with pytest.raises(SelfdError, match="experiment"):
+        Tracker("sqlite:///unused.db")
