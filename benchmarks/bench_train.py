@@ -1,4 +1,5 @@
-"""Training and inference: our trainer vs a raw step loop, and the what-if query cost."""
+"""Training: our trainer vs a raw forward/backward loop on tensors already in memory.
+(The what-if query cost is measured by bench_labelers.)"""
 from __future__ import annotations
 
 import shutil
@@ -47,19 +48,6 @@ def trainer_rate(dataset, out_dir: str) -> float:
     return result.steps * BATCH / (time.perf_counter() - start)
 
 
-def query_ratio(s: int = 10) -> float:
-    """Time of S (speed, command) queries per frame over one query per frame."""
-    net = model().eval()
-    image = torch.randint(0, 256, (BATCH, 3, SIZE[1], SIZE[0]), dtype=torch.uint8)
-    timing = {}
-    for n in (1, s, 1, s):
-        speeds, commands = torch.rand(BATCH, n) * 12, torch.randint(0, 3, (BATCH, n))
-        start = time.perf_counter()
-        net.query(image, speeds, commands)
-        timing[n] = time.perf_counter() - start  # the second round (warm) wins
-    return timing[s] / timing[1]
-
-
 def run() -> list[Result]:
     tmp = tempfile.mkdtemp()
     try:
@@ -72,6 +60,4 @@ def run() -> list[Result]:
     threads = torch.get_num_threads()
     return [Result("trainer / raw step", ours / raw, "ratio", ">= 0.9",
                    f"resnet18 bev_multi {SIZE[0]}x{SIZE[1]}, batch {BATCH}, {threads} threads: "
-                   f"{ours:.1f} vs {raw:.1f} samples/s"),
-            Result("what-if query cost S=10 / S=1", query_ratio(), "ratio", "<= 1.5",
-                   f"backbone once per frame, batch {BATCH}")]
+                   f"{ours:.1f} vs {raw:.1f} samples/s")]
