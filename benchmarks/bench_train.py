@@ -2,6 +2,7 @@
 (The what-if query cost is measured by bench_labelers.)"""
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 import time
@@ -49,6 +50,7 @@ def trainer_rate(dataset, out_dir: str) -> float:
 
 
 def run() -> list[Result]:
+    torch.set_num_threads(os.cpu_count() or 1)  # an earlier benchmark in this process may have lowered it
     tmp = tempfile.mkdtemp()
     try:
         prepare(PrepareArgs(source="nuscenes_boston", out=f"{tmp}/store", samples=BATCH * (STEPS + 2), size=SIZE))

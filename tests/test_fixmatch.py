@@ -21,12 +21,7 @@ from selfd.train.losses import planner_loss
 W, H = 64, 36
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def write_store(path: Path, n: int, dataset: str, labelled: bool) -> Store:

@@ -28,12 +28,7 @@ CHI2_2DF_999 = 13.816  # chi-square critical value, 2 degrees of freedom, p = 0.
 KS_999 = 1.949  # two-sample Kolmogorov-Smirnov c(alpha) at alpha = 0.001
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")

@@ -16,12 +16,7 @@ from selfd.world.camera import Camera
 W, H = 64, 32
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # deterministic and fair on a shared CPU
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def small(kind="bev_multi", **kw) -> PlannerConfig:
