@@ -42,7 +42,9 @@ def raw_rate(batch: dict) -> float:
 
 
 def trainer_rate(dataset, out_dir: str) -> float:
-    cfg = TrainConfig(epochs=1, batch_size=BATCH, num_workers=2, seed=0, device="cpu")
+    # num_workers=0 as in conf (runtime.num_workers): on 2 cores, loader processes would compete
+    # with torch's threads, and a memmap store serves ~40K samples/s from the main process
+    cfg = TrainConfig(epochs=1, batch_size=BATCH, num_workers=0, seed=0, device="cpu")
     train(model(), dataset, replace(cfg, max_steps=2), f"{out_dir}/warm")  # threads, page cache
     start = time.perf_counter()
     result = train(model(), dataset, replace(cfg, max_steps=STEPS), f"{out_dir}/run")
