@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
+from functools import lru_cache
 from multiprocessing import get_context
 from typing import Iterator
 
@@ -71,8 +72,12 @@ def town_config(preset: Preset, seed: int) -> TownConfig:
 
 
 def make_split_town(spec: SplitSpec, index: int) -> Town:
-    preset = get_preset(spec.preset)
-    return make_town(town_config(preset, stable_seed(spec.preset, spec.split, index, spec.seed)))
+    return _split_town(spec.preset, spec.split, index, spec.seed)
+
+
+@lru_cache(maxsize=8)  # a split's scenes cycle through a few towns: build each once per process
+def _split_town(preset: str, split: str, index: int, seed: int) -> Town:
+    return make_town(town_config(get_preset(preset), stable_seed(preset, split, index, seed)))
 
 
 def simulate_scene(spec: SplitSpec, scene: int, town: Town) -> tuple[Episode, np.random.Generator]:
