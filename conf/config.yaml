@@ -6,6 +6,7 @@ defaults:
   - data: synthetic
   - model: bev_multi
   - train: default
+  - labeler: whatif_uniform
   - executor: local
   - profile: laptop
 
@@ -14,6 +15,17 @@ seed: 0                      # training seed of a cell (the world's data seed is
 rows: null                   # a list of row names to run only those rows of the table(s)
 source: nuscenes_boston      # the dataset a cell trains on (a key of data.datasets)
 targets: [nuscenes_singapore]  # the datasets a cell is evaluated on (their val split)
+
+selfd:                       # the SelfD recipe (selfd/sweep/recipes.py)
+  unlabelled: web            # the dataset whose frames are pseudo-labelled (never a target)
+  iterations: 1              # teacher -> label -> pre-train -> fine-tune, repeated this often
+  evaluate: finetuned        # which student of the last iteration a row evaluates: pretrained | finetuned
+
+fixmatch:                    # FixMatch baseline (selfd/train/fixmatch.py FixMatchConfig)
+  ratio: 1.0                 # unlabelled frames per labelled sample (FixMatch's mu)
+  threshold: 0.9             # weak-view sigmoid(quality) above which its plan is a target
+  weight: 1.0                # lambda_u
+  v_max: 12.0                # m/s, the unlabelled frames' query speeds ~ U[0, v_max]
 
 subsets:                     # condition subsets every evaluation reports beside "all"
   day: time_of_day==day
@@ -41,3 +53,14 @@ hydra:
   run:
     # seconds-resolution names collide when sweeps start together: add a unique id
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}-${selfd_uid:}
+
+closed_loop:                 # Table 5 (selfd/sweep/closed_loop_cells.py); override nested knobs as profile.closed_loop.*
+  suite: nocrash_regular     # selfd/evaluate/suites.py: towns, 25 routes each, 4 weathers
+  train_town: town1          # labelled data (train weathers) and the teacher
+  test_town: town2           # the routes driven and the labelled split of open-loop ADE / FDE
+  unlabelled: null           # towns whose unlabelled frames a SelfD row pseudo-labels (null: no SelfD)
+  samples: ${profile.closed_loop.samples}    # per town and split: train | unlabelled | val
+  routes: ${profile.closed_loop.routes}      # the test town's first n fixed routes ...
+  weathers: ${profile.closed_loop.weathers}  # ... each in these weathers (null: all four)
+  record: ${profile.closed_loop.record}      # routes 0..n-1 get an mp4 and a top-down PNG
+  episode: ${profile.closed_loop.episode}    # ClosedLoopConfig fields (+profile.closed_loop.episode.<field>=...)

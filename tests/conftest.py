@@ -1,6 +1,8 @@
 """Shared fixtures."""
 from __future__ import annotations
 
+import os
+
 import pytest
 import torch
 
@@ -12,3 +14,22 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def module_sweeps(tmp_path_factory):
+    """sweep_in(name, [overrides, ...]) -> ([SweepResult, ...], root): the sweeps run one after
+    another in a fresh working directory (its cache and mlflow.db), shared by a module's tests."""
+    roots = []
+
+    def sweep_in(name: str, runs: list[list[str]]):
+        from test_sweep import sweep
+        root = tmp_path_factory.mktemp(name)
+        roots.append(root)
+        cwd = os.getcwd()
+        os.chdir(root)
+        try:
+            return [sweep(overrides) for overrides in runs], root
+        finally:
+            os.chdir(cwd)
+    return sweep_in

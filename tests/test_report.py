@@ -8,8 +8,8 @@ from selfd.errors import SelfdError
 from selfd.report.__main__ import main
 from selfd.report.aggregate import latest_per_cell
 from selfd.report.build import build_report
-from selfd.report.claims import (FAILS, HOLDS, NOT_RUN, best_of, better, better_on_every_target,
-                                 falls_with_hours)
+from selfd.report.claims import (CLAIMS, FAILS, HOLDS, NOT_RUN, best_of, better, better_on_every_target,
+                                 falls_with_hours, largest_gain_at, no_clear_gain)
 from selfd.report.curves import plot_hours_curve
 from selfd.tracking import Tracker
 
@@ -129,7 +129,7 @@ def test_no_runs_yet(tmp_path):
     assert "No runs yet" in arch and "| bev_command_speed | yes | yes | 1.14 |" in " ".join(arch.split())
     assert "±" not in arch and "No runs yet" in (tmp_path / "reports" / "architecture.tex").read_text()
     index = (tmp_path / "reports" / "index.md").read_text()
-    assert index.count("no runs yet") == 8 and index.count(f"**{NOT_RUN}**") == 6
+    assert index.count("no runs yet") == 8 and index.count(f"**{NOT_RUN}**") == len(CLAIMS)
     assert f"**{HOLDS}**" not in index
     assert not (tmp_path / "absent.db").exists()
     with pytest.raises(SelfdError, match="unknown option"):
@@ -159,6 +159,24 @@ def test_claim_checks_on_crafted_numbers():
     assert falls_with_hours()(hours.iloc[:1]).status == NOT_RUN
 
 
+def test_gain_claims_on_crafted_numbers():
+    nan = float("nan")
+    df = _stats([("new", "t1", "all", "ade", 1.00, 0.05, 3), ("base", "t1", "all", "ade", 1.02, 0.05, 3),
+                 ("new", "t2", "all", "ade", 2.0, nan, 1), ("base", "t2", "all", "ade", 2.01, nan, 1),
+                 ("new", "t1", "night", "ade", 1.0, nan, 1), ("base", "t1", "night", "ade", 2.0, nan, 1),
+                 ("new", "t2", "night", "ade", 2.0, nan, 1), ("base", "t2", "night", "ade", 2.0, nan, 1)])
+    assert no_clear_gain("new", "base")(df).status == HOLDS        # within std on t1, < 2 % on t2
+    clear = df.copy()
+    clear.loc[clear["row"].eq("new") & clear["subset"].eq("all") & clear["target"].eq("t2"), "mean"] = 1.5
+    assert no_clear_gain("new", "base")(clear).status == FAILS
+    assert no_clear_gain("new", "other")(df).status == NOT_RUN
+    assert best_of("base", "", "ade", "t1", worst=True)(df).status == HOLDS
+    night = largest_gain_at("new", "base", "night")(df)
+    assert night.status == FAILS and "+50 % night" in night.evidence    # t2 has no gain at night
+    assert largest_gain_at("new", "base", "night")(df[df["target"] == "t1"]).status == HOLDS
+    assert largest_gain_at("new", "base", "rain")(df).status == NOT_RUN
+
+
 def test_hours_curve_from_synthetic_runs(tmp_path):
     runs = pd.DataFrame({"run_id": list("abcd"), "start_time": range(4), "tags.hours": ["1", "1", "10", "10"],
                          "tags.seed": ["0", "1", "0", "1"], "tags.profile": "smoke", "tags.data": "synthetic",
@@ -171,6 +189,8 @@ def test_hours_curve_from_synthetic_runs(tmp_path):
 
 
 def test_latest_per_cell_drops_duplicates():
-    runs = pd.DataFrame({"run_id": ["old", "new", "free"], "start_time": [1, 2, 3],
-                         "tags.cell_key": ["k", "k", None]})
-    assert sorted(latest_per_cell(runs)["run_id"]) == ["free", "new"]
+    runs = pd.DataFrame({"run_id": ["old", "new", "other_seed", "free"], "start_time": [1, 2, 3, 4],
+                         "tags.cell_key": ["k", "k2", "k3", None], "tags.profile": "laptop",
+                         "tags.data": "synthetic", "tags.row": ["r", "r", "r", None],
+                         "tags.seed": ["0", "0", "1", None]})
+    assert sorted(latest_per_cell(runs)["run_id"]) == ["free", "new", "other_seed"]

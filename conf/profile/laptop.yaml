@@ -23,3 +23,18 @@ checkpoint_every_steps: null  # last.pt after every epoch (~11 s): a checkpoint 
 amp: false
 web_hours: 10.0              # nominal hours of web video (Table 2's 10 h) ...
 web_seconds_per_hour: 30.0   # ... each rendered as 30 s of driving
+hours: [5.0, 10.0, 20.0]     # Fig. 7's x axis (the paper: 10 .. 100 h); 20 h doubles pre-training
+# Table 5 (closed_loop: 4 rows = 6 trainings, the union's pre-training twice as long, 2 labellings,
+# 4 x routes x weathers episodes), sized for ~15 min: 320 labelled Town 1 samples x 8 epochs is
+# ~52 s per training at bench_train's 49.5 samples/s (~6 min in all). Town 2's routes are 252-330 m
+# (289 mean); the expert drives one in 365-489 steps (0.1 s); with the planner in the loop a step
+# costs 1/39 s (bench_closed_loop), so ~11 s per completed episode; 3 routes x 2 weathers (one
+# train, the unseen one) is 24 episodes: ~4.5 min, ~10 if every one times out. The timeout
+# (NoCrash: length / 2 m/s + 30 s, up to ~1950 steps, ~50 s) is cut to length / 4 m/s + 10 s (up
+# to ~920 steps, ~24 s; the expert averages 6.8 m/s), and standing for 20 s ends an episode.
+closed_loop:
+  samples: {train: 320, unlabelled: 320, val: 80}
+  routes: 3
+  weathers: [day_clear, dusk_rain]
+  record: 2
+  episode: {timeout_speed: 4.0, timeout_slack: 10.0, max_stopped_s: 20.0}

@@ -13,3 +13,12 @@ checkpoint_every_steps: 500
 amp: true                    # bf16 autocast on CUDA (ignored on the CPU)
 web_hours: 10.0
 web_seconds_per_hour: 3600.0
+hours: [10.0, 30.0, 100.0]   # Fig. 7's x axis (10 .. 100 h)
+closed_loop:                 # Table 5: NoCrash's 25 routes x 4 weathers, its timeout, no stuck cut-off.
+  # The paper does not give its CARLA split sizes: the labelled Town 1 split is sized as Table 1's
+  # source (nS-Boston, 13K), the unlabelled data the same per town, val a quarter of it.
+  samples: {train: 13000, unlabelled: 13000, val: 3250}
+  routes: 25
+  weathers: null             # all four
+  record: 4
+  episode: {}

@@ -12,3 +12,10 @@ checkpoint_every_steps: null  # last.pt after the (one) epoch only: checkpoints 
 amp: false
 web_hours: 1.0               # nominal hours of web video ...
 web_seconds_per_hour: 10.0   # ... each rendered as this many seconds of driving
+hours: [0.5, 1.0, 1.5]       # Fig. 7's x axis
+closed_loop:                 # Table 5: one route (252 m), one weather, cut to 50 steps (5 s) at most
+  samples: {train: 16, unlabelled: 16, val: 8}   # per town
+  routes: 1
+  weathers: [day_clear]
+  record: 1
+  episode: {timeout_speed: 50.0, timeout_slack: 0.0, max_stopped_s: 1.0}  # timeout = route length / 50 m/s

@@ -12,13 +12,17 @@ LONG_COLUMNS = GROUP + ["row", "seed", "run_id", "target", "subset", "metric", "
 STAT_COLUMNS = GROUP + ["row", "target", "subset", "metric", "mean", "std", "n"]
 
 
+CELL = ["tags.profile", "tags.data", "tags.row", "tags.seed"]  # what one report cell-value is
+
+
 def latest_per_cell(runs: pd.DataFrame) -> pd.DataFrame:
-    """One run per cell_key (the latest), in case a cell was ever logged FINISHED twice."""
-    if runs.empty or "tags.cell_key" not in runs:
+    """One run per (profile, data, row, seed), the latest: a cell logged again (a rerun after
+    the config's documentation or defaults changed gives it a new cell_key) counts once."""
+    if runs.empty or not set(CELL) <= set(runs.columns):
         return runs
-    keyed = runs["tags.cell_key"].notna()
+    keyed = runs[CELL].notna().all(axis=1)
     latest = runs[keyed].sort_values("start_time", kind="stable")
-    latest = latest.drop_duplicates("tags.cell_key", keep="last")
+    latest = latest.drop_duplicates(CELL, keep="last")
     return pd.concat([latest, runs[~keyed]]).sort_values("start_time", kind="stable")
 
 

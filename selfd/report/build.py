@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pandas as pd
+
 from selfd.atomic import atomic_write
 
 from selfd.report.claims import CLAIMS, NOT_RUN, Claim, Verdict
@@ -12,9 +14,11 @@ from selfd.report.layouts import LAYOUTS
 from selfd.report.paper import load_paper
 from selfd.report.table_conf import TABLE_DIR, load_table_conf
 from selfd.report.tables import TableReport, table_report
-from selfd.tracking import load_runs
+from selfd.tracking import fetch_artifact, load_runs
 
 HOURS_FIGURE = "hours.png"
+WHATIF_FIGURE = "whatif.png"  # Fig. 3, logged by the label stage's cells (selfd/stages/label.py)
+WHATIF_SOURCE = ("pseudo_labeling", "finetuned_whatif_uniform")  # the run it is taken from
 
 
 def write_text(path: Path, text: str) -> Path:
@@ -22,6 +26,17 @@ def write_text(path: Path, text: str) -> Path:
     with atomic_write(path) as f:
         f.write(text if text.endswith("\n") else text + "\n")
     return path
+
+
+def whatif_figure(uri: str, runs: pd.DataFrame, out: Path) -> Path | None:
+    """reports/whatif.png from the latest what-if-uniform run that logged one (seed order)."""
+    if runs.empty or "tags.row" not in runs:
+        return None
+    picked = runs[runs["tags.row"] == WHATIF_SOURCE[1]].sort_values("start_time", ascending=False)
+    for run_id in picked["run_id"]:
+        if (path := fetch_artifact(uri, run_id, WHATIF_FIGURE, out / WHATIF_FIGURE)) is not None:
+            return path
+    return None
 
 
 def evaluate_claims(reports: dict[str, TableReport], claims=CLAIMS) -> list[tuple[Claim, str, Verdict]]:
@@ -45,6 +60,8 @@ def index_text(uri: str, reports: dict[str, TableReport], verdicts, figures: set
         groups = "; ".join(f"profile {p}, data {d}" for p, d in r.stats)
         state = f"{r.runs} runs ({groups})" if r.runs else "no runs yet"
         extra = f", [curve]({HOURS_FIGURE})" if name == "hours" and HOURS_FIGURE in figures else ""
+        if name == WHATIF_SOURCE[0] and WHATIF_FIGURE in figures:
+            extra += f", [what-if pseudo-labels (Fig. 3)]({WHATIF_FIGURE})"
         lines.append(f"- [{r.layout.label}: {r.title}]({name}.md) ([LaTeX]({name}.tex){extra}): {state}")
     lines += ["", "## Claims", "", "Whether each of the paper's claims holds on these runs "
               "(means over seeds ± std).", ""]
@@ -65,6 +82,10 @@ def build_report(uri: str, out: str | Path, table_dir: str | Path = TABLE_DIR, l
         if layout.name == "hours" and not runs.empty:
             written.append(plot_hours_curve(runs, out / HOURS_FIGURE))
             figure = HOURS_FIGURE
+            figures.add(figure)
+        if layout.name == WHATIF_SOURCE[0] and (path := whatif_figure(uri, runs, out)) is not None:
+            written.append(path)
+            figure = WHATIF_FIGURE
             figures.add(figure)
         conf = load_table_conf(layout.name, table_dir)
         report = reports[layout.name] = table_report(layout, paper, conf, runs, figure)

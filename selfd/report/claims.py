@@ -10,7 +10,7 @@ from typing import Callable
 
 import pandas as pd
 
-from selfd.report.layouts import METRIC_LABELS, better_sign, column_label
+from selfd.report.layouts import DATASET_LABELS, METRIC_LABELS, better_sign, column_label
 
 HOLDS, FAILS, NOT_RUN = "holds", "does not hold", "not run yet"
 
@@ -67,14 +67,14 @@ def better(a: str, b: str, metric: str = "ade", target: str = "nuscenes_singapor
 
 
 def best_of(row: str, prefix: str, metric: str = "ade", target: str = "nuscenes_singapore",
-            subset: str = "all") -> Callable[[pd.DataFrame], Verdict]:
-    """Row is the best of the rows whose name starts with prefix."""
+            subset: str = "all", worst: bool = False) -> Callable[[pd.DataFrame], Verdict]:
+    """Row is the best (worst=True: the worst) of the rows whose name starts with prefix."""
     def check(df):
         rows = sorted({r for r in df["row"] if str(r).startswith(prefix)})
         stats = {r: s for r in rows if (s := _stat(df, r, metric, target, subset)) is not None}
         if row not in stats or len(stats) < 2:
             return _missing([row] if row not in stats else [f"other {prefix}* rows"], "rows")
-        sign = better_sign(metric)
+        sign = better_sign(metric) * (-1 if worst else 1)
         holds = all(sign * (stats[row][0] - s[0]) > 0 for r, s in stats.items() if r != row)
         ranked = sorted(stats.items(), key=lambda kv: -sign * kv[1][0])
         shown = "; ".join(_show(r, s) for r, s in ranked)
@@ -95,6 +95,53 @@ def better_on_every_target(a: str, b: str, metric: str = "ade",
         verdicts = [better(a, b, metric, t, subset)(df) for t in targets]
         holds = all(v.status == HOLDS for v in verdicts)
         return Verdict(HOLDS if holds else FAILS, "; ".join(v.evidence for v in verdicts))
+    return check
+
+
+def _targets(df: pd.DataFrame, rows, metric: str, subset: str) -> list[str]:
+    picked = df[(df["metric"] == metric) & (df["subset"] == subset)]
+    common = set.intersection(*(set(picked[picked["row"] == r]["target"]) for r in rows))
+    return sorted(common)
+
+
+def no_clear_gain(a: str, b: str, metric: str = "ade", subset: str = "all",
+                  targets: tuple[str, ...] = ()) -> Callable[[pd.DataFrame], Verdict]:
+    """Row a is not clearly better than row b: on no target better by more than the seeds' std
+    (with one seed, by more than 2 %)."""
+    def check(df):
+        names = list(targets) or _targets(df, (a, b), metric, subset)
+        stats = {t: (_stat(df, a, metric, t, subset), _stat(df, b, metric, t, subset)) for t in names}
+        stats = {t: v for t, v in stats.items() if None not in v}
+        if not stats:
+            return _missing([a, b], "rows (on a common target)")
+        clear = []
+        for sa, sb in stats.values():
+            gain = better_sign(metric) * (sa[0] - sb[0])
+            margin = max((s[1] for s in (sa, sb) if _has_std(s)), default=0.02 * abs(sb[0]))
+            clear.append(gain > margin)
+        evidence = "; ".join(f"{column_label((t, subset, metric))}: {_show(a, sa)} vs {_show(b, sb)}"
+                             for t, (sa, sb) in stats.items())
+        return Verdict(FAILS if any(clear) else HOLDS, evidence)
+    return check
+
+
+def largest_gain_at(a: str, b: str, subset: str, metric: str = "ade") -> Callable[[pd.DataFrame], Verdict]:
+    """Row a's relative gain over row b is larger on `subset` than on all samples, on every
+    target that has the subset."""
+    def check(df):
+        names = _targets(df, (a, b), metric, subset)
+        parts, holds = [], True
+        for t in names:
+            cut = [_stat(df, r, metric, t, s) for s in (subset, "all") for r in (a, b)]
+            if None in cut:
+                continue
+            gains = [better_sign(metric) * (x[0] - y[0]) / abs(y[0]) for x, y in ((cut[0], cut[1]), (cut[2], cut[3]))]
+            holds &= gains[0] > gains[1]
+            parts.append(f"{DATASET_LABELS.get(t, t)}: gain {100 * gains[0]:+.0f} % {subset} vs "
+                         f"{100 * gains[1]:+.0f} % all")
+        if not parts:
+            return _missing([a, b], f"rows with a {subset} subset")
+        return Verdict(HOLDS if holds else FAILS, "; ".join(parts))
     return check
 
 
@@ -126,5 +173,14 @@ CLAIMS = [
           better("bev_speed", "bev_command")),
     Claim("pseudo_labeling", "Fine-tuned what-if-uniform beats the baseline on every target",
           better_on_every_target("finetuned_whatif_uniform", "bev_planner")),
+    Claim("pseudo_labeling", "Self-training without what-if (fine-tuned no_whatif) gives no clear gain "
+          "over the baseline", no_clear_gain("finetuned_no_whatif", "bev_planner",
+                                             targets=("nuscenes_singapore", "argoverse", "waymo"))),
+    Claim("pseudo_labeling", "VO pre-training is the worst pre-trained row",
+          best_of("pretrained_vo", "pretrained_", worst=True)),
+    Claim("harsh", "SelfD's (fine-tuned) gain over the baseline is largest at night",
+          largest_gain_at("finetuned", "bev_planner", "night")),
+    Claim("iterations", "A second iteration adds nothing (iter2 fine-tuned not clearly better than iter1)",
+          no_clear_gain("iter2_finetuned", "iter1_finetuned")),
     Claim("hours", f"{METRIC_LABELS['ade']} falls with hours of pseudo-labeled video", falls_with_hours()),
 ]

@@ -1,39 +1,60 @@
 """train: a planner trained on a prepared store (optionally starting from another's weights).
 
-Config: {"planner": PlannerConfig fields, with `camera` the world preset whose camera the cil
-baseline projects with (None otherwise); "train": TrainConfig fields that change the result;
-"loss": LossConfig fields}. Inputs: "data" (a prepare entry), optional "init" (a train entry).
+Config: {"planner": PlannerConfig fields, with `camera` the world preset (or closed-loop suite,
+selfd/evaluate/suites.py) whose camera the cil baseline projects with (None otherwise); "train": TrainConfig fields that change the result;
+"loss": LossConfig fields; optional "fixmatch": FixMatchConfig fields}. Inputs, one of:
+  "data"                a prepare entry: supervised training on its labelled rows;
+  "data", "unlabelled"  with config "fixmatch": FixMatch on the labelled store + web frames;
+  "labels", "frames"    a label entry and the prepare entry it labelled: pre-training on the
+                        pseudo-labels. An epoch is sized by the frames, not the labels (S
+                        queries per frame would make it S times longer): the run stops after
+                        epochs x frames / batch steps, each a shuffled draw of labels;
+plus optional "init" (a train entry whose weights it starts from).
 Output: model.pt, planner.json (what load_planner needs), history.json. The stage is resumable:
 a died attempt left last.pt in the temp dir and train() continues from it.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 
 from selfd.data.dataset import SampleDataset
+from selfd.data.pseudo import PseudoLabelDataset
+from selfd.data.store import Store
 from selfd.errors import SelfdError
+from selfd.evaluate.suites import SUITES, get_suite
 from selfd.models import Planner, PlannerConfig, build_planner
 from selfd.stages.prepare import open_store
 from selfd.stages.registry import StageContext, stage
 from selfd.train.augment import AugmentConfig
 from selfd.train.checkpoint import load_model_weights
+from selfd.train.fixmatch import FixMatchConfig, FixMatchDataset, fixmatch_loss
 from selfd.train.loop import FINAL, LAST, TrainConfig, train
 from selfd.train.losses import LossConfig, planner_loss
+from selfd.world.camera import Camera
 from selfd.world.presets import get_preset
 
+LABELS = "labels"  # a label entry's pseudo-labelled set (selfd/stages/label.py)
 PLANNER = "planner.json"
 HISTORY = "history.json"
+
+
+def fixed_camera(name: str, size: tuple[int, int]) -> Camera:
+    """The cil baseline's projection: a suite's camera, or a world preset rig's first draw."""
+    if name in SUITES:
+        return get_suite(name).camera(*size)
+    return get_preset(name).rig.sample(np.random.default_rng(0), *size)
 
 
 def planner_config(d: dict) -> PlannerConfig:
     values = dict(d)
     size = tuple(values.pop("image_size"))
     camera = values.pop("camera", None)
-    cam = get_preset(camera).rig.sample(np.random.default_rng(0), *size) if camera else None
-    return PlannerConfig(**values, image_size=size, camera=cam)
+    return PlannerConfig(**values, image_size=size, camera=fixed_camera(camera, size) if camera else None)
 
 
 def train_config(d: dict, ctx: StageContext) -> TrainConfig:
@@ -53,19 +74,41 @@ def load_planner(folder: str | Path) -> Planner:
     return model
 
 
-@stage("train", version="1", resumable=True)
-def train_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
-    store = open_store(inputs["data"])
-    pcfg = planner_config(config["planner"])
+def _check_size(store: Store, pcfg: PlannerConfig) -> None:
     if (store.width, store.height) != tuple(pcfg.image_size):
         raise SelfdError(f"{store.path}: frames are {store.width}x{store.height} but the planner "
                          f"takes {pcfg.image_size[0]}x{pcfg.image_size[1]}")
+
+
+def training_data(config: dict, inputs: dict[str, Path], tcfg: TrainConfig, pcfg: PlannerConfig):
+    """(dataset, train config, loss function, loss config) for the inputs' kind of training."""
+    loss = LossConfig(**config["loss"])
+    if "labels" in inputs:
+        frames = open_store(inputs["frames"])
+        _check_size(frames, pcfg)
+        data = PseudoLabelDataset(frames, Path(inputs["labels"]) / LABELS)
+        steps = math.ceil(tcfg.epochs * len(np.unique(data.labels.frames)) / tcfg.batch_size)
+        steps = steps if tcfg.max_steps is None else min(steps, tcfg.max_steps)
+        return data, dataclasses.replace(tcfg, max_steps=steps), planner_loss, loss
+    store = open_store(inputs["data"])
+    _check_size(store, pcfg)
+    if "fixmatch" in config:
+        web = open_store(inputs["unlabelled"])
+        _check_size(web, pcfg)
+        fm = FixMatchConfig(**config["fixmatch"], supervised=loss)
+        return FixMatchDataset(store, web, fm), tcfg, fixmatch_loss, fm
     rows = np.flatnonzero(store.labelled)
     if not len(rows):
         raise SelfdError(f"{store.path}: no labelled samples to train on")
+    return SampleDataset(store, rows), tcfg, planner_loss, loss
+
+
+@stage("train", version="1", resumable=True)
+def train_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
+    pcfg = planner_config(config["planner"])
+    data, tcfg, loss_fn, loss_cfg = training_data(config, inputs, train_config(config["train"], ctx), pcfg)
     init = inputs["init"] / FINAL if "init" in inputs else None
-    result = train(build_planner(pcfg), SampleDataset(store, rows), train_config(config["train"], ctx), out,
-                   planner_loss, LossConfig(**config["loss"]), init_weights=init)
+    result = train(build_planner(pcfg), data, tcfg, out, loss_fn, loss_cfg, init_weights=init)
     (out / LAST).unlink(missing_ok=True)  # the resume point is no longer needed; model.pt is final
     (out / PLANNER).write_text(json.dumps(config["planner"], indent=2, sort_keys=True))
     (out / HISTORY).write_text(json.dumps({"history": result.history, "steps": result.steps,

@@ -1,12 +1,11 @@
 """A cell's resolved config -> the stage nodes it needs (its chain) and what it logs.
 
-A table's `cell` names the builder. Nodes are content-addressed, so the same prepare or
-train asked for by two cells (or two tables) is one node, computed once. Adding a kind of
-cell is one builder function registered in CELL_KINDS.
+The nodes every kind of cell is made of, and the supervised and statistics cells. Nodes are
+content-addressed, so the same prepare or train asked for by two cells (or two tables) is one
+node, computed once. The kinds a table's `cell` can name are in selfd/sweep/kinds.py.
 """
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from selfd.errors import SelfdError
@@ -21,7 +20,9 @@ _LOSS_KEYS = ("lambda_quality", "quality_tau")
 @dataclass
 class CellPlan:
     nodes: dict[str, Node] = field(default_factory=dict)  # role -> node, every stage of the cell
-    metrics: dict[str, Node] = field(default_factory=dict)  # metric prefix -> node with metrics.json
+    # metric prefix -> the node(s) whose metrics.json go under it (several: disjoint metric names)
+    metrics: dict[str, Node | list[Node]] = field(default_factory=dict)
+    artifacts: list[tuple[Node, str]] = field(default_factory=list)  # (node, file in its output) to log
 
     def add(self, role: str, node: Node) -> Node:
         self.nodes[role] = node
@@ -50,14 +51,18 @@ def prepare_node(cfg: dict, dataset: str, split: str) -> Node:
     return Node("prepare", config, label=f"prepare {dataset}/{split}")
 
 
-def train_node(cfg: dict, data: Node, label: str, init: Node | None = None) -> Node:
-    """The train stage of cfg's model and recipe on `data` (starting from `init`'s weights)."""
+def train_node(cfg: dict, data: Node | dict[str, Node], label: str, init: Node | None = None,
+               extra: dict | None = None) -> Node:
+    """The train stage of cfg's model and recipe on `data` (a prepare node, or the stage's inputs
+    by name, e.g. {"labels", "frames"}), starting from `init`'s weights; `extra` adds to its config."""
     model = dict(cfg["model"])
     model["camera"] = dataset_entry(cfg, cfg["source"])["camera"] if model["kind"] == "cil" else None
     recipe = {k: v for k, v in cfg["train"].items() if k not in _LOSS_KEYS} | {"seed": cfg["seed"]}
     loss = {k: cfg["train"][k] for k in _LOSS_KEYS}
-    inputs = {"data": data.ref} | ({"init": init.ref} if init else {})
-    return Node("train", {"planner": model, "train": recipe, "loss": loss}, inputs, label=label)
+    data = {"data": data} if isinstance(data, Node) else data
+    inputs = {k: n.ref for k, n in data.items()} | ({"init": init.ref} if init else {})
+    config = {"planner": model, "train": recipe, "loss": loss} | (extra or {})
+    return Node("train", config, inputs, label=label)
 
 
 def evaluate_node(cfg: dict, checkpoint_ref: str, data_ref: str, label: str) -> Node:
@@ -66,16 +71,25 @@ def evaluate_node(cfg: dict, checkpoint_ref: str, data_ref: str, label: str) -> 
                 label=label)
 
 
-def supervised(cfg: dict, name: str) -> CellPlan:
-    """Train on the source's train split; evaluate on each target's val split."""
-    plan = CellPlan()
-    data = plan.add(f"prepare.{cfg['source']}.train", prepare_node(cfg, cfg["source"], "train"))
-    model = plan.add("train", train_node(cfg, data, f"train {name}"))
+def source_node(plan: CellPlan, cfg: dict) -> Node:
+    """The source dataset's train split, added to the plan."""
+    return plan.add(f"prepare.{cfg['source']}.train", prepare_node(cfg, cfg["source"], "train"))
+
+
+def evaluate_targets(plan: CellPlan, cfg: dict, model: Node, name: str) -> CellPlan:
+    """Evaluate `model` on each of cfg's targets' val split; their metrics go under the target."""
     for target in cfg["targets"]:
         val = plan.add(f"prepare.{target}.val", prepare_node(cfg, target, "val"))
         plan.metrics[target] = plan.add(f"evaluate.{target}",
                                         evaluate_node(cfg, model.ref, val.ref, f"evaluate {name} on {target}"))
     return plan
+
+
+def supervised(cfg: dict, name: str) -> CellPlan:
+    """Train on the source's train split; evaluate on each target's val split."""
+    plan = CellPlan()
+    model = plan.add("train", train_node(cfg, source_node(plan, cfg), f"train {name}"))
+    return evaluate_targets(plan, cfg, model, name)
 
 
 def statistics(cfg: dict, name: str) -> CellPlan:
@@ -88,14 +102,3 @@ def statistics(cfg: dict, name: str) -> CellPlan:
                 label=f"statistics {source}")
     plan.metrics[source] = plan.add("statistics", node)
     return plan
-
-
-CELL_KINDS: dict[str, Callable[[dict, str], CellPlan]] = {"supervised": supervised, "statistics": statistics}
-
-
-def build_cell(cfg: dict, name: str) -> CellPlan:
-    kind = cfg["table"].get("cell")
-    if kind not in CELL_KINDS:
-        raise SelfdError(f"table {cfg['table']['name']!r}: unknown cell kind {kind!r}; "
-                         f"known: {', '.join(CELL_KINDS)}")
-    return CELL_KINDS[kind](cfg, name)

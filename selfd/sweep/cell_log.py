@@ -20,19 +20,28 @@ def cell_metrics(cell: Cell, cache: Cache) -> dict[str, float]:
     """"<prefix>/<subset>/<metric>" from the metrics.json of the cell's metric stages
     (NaN / null, e.g. a condition subset with no samples, is left out)."""
     metrics = {}
-    for prefix, node in cell.plan.metrics.items():
-        data = json.loads((cache.path(node.ref) / METRICS).read_text())
-        for subset, values in data.items():
-            metrics.update({f"{prefix}/{subset}/{name}": float(v) for name, v in values.items()
-                            if v is not None and math.isfinite(float(v))})
+    for prefix, nodes in cell.plan.metrics.items():
+        for node in nodes if isinstance(nodes, list) else [nodes]:
+            data = json.loads((cache.path(node.ref) / METRICS).read_text())
+            for subset, values in data.items():
+                metrics.update({f"{prefix}/{subset}/{name}": float(v) for name, v in values.items()
+                                if v is not None and math.isfinite(float(v))})
     return metrics
 
 
+def _lookup(cfg: dict, dotted: str):
+    for part in dotted.split("."):
+        cfg = cfg[part]
+    return cfg
+
+
 def cell_tags(cell: Cell) -> dict[str, str]:
-    """The cell's identity and stage keys (the tracker adds git_commit itself)."""
+    """The cell's identity, stage keys and the table's `tags` (name -> dotted config key, e.g.
+    hours: profile.web_hours); the tracker adds git_commit itself."""
     cfg = cell.config
     tags = {"table": cell.table, "row": cell.row, "seed": str(cell.seed), "profile": cfg["profile"]["name"],
             "data": cfg["data"]["family"], "cell_key": cell.key}
+    tags |= {name: str(_lookup(cfg, key)) for name, key in (cfg["table"].get("tags") or {}).items()}
     return tags | {f"stage.{role}": node.key for role, node in cell.plan.nodes.items()}
 
 
@@ -46,9 +55,11 @@ def log_cell(tracker, parent: str, cell: Cell, cache: Cache, error: str | None) 
             metrics = cell_metrics(cell, cache)
             run.log_metrics(metrics)
             with tempfile.TemporaryDirectory() as tmp:
-                path = Path(tmp) / f"{cell.row}-seed{cell.seed}-metrics.json"
+                path = Path(tmp) / f"{cell.row.replace('/', '_')}-seed{cell.seed}-metrics.json"
                 path.write_text(json.dumps(metrics, indent=2, sort_keys=True))
                 run.log_artifact(str(path))
+            for node, name in cell.plan.artifacts:
+                run.log_artifact(str(cache.path(node.ref) / name))
     except CellFailed:
         pass
     return metrics

@@ -10,7 +10,8 @@ import json
 from dataclasses import dataclass
 
 from selfd.errors import SelfdError
-from selfd.sweep.build import CellPlan, build_cell
+from selfd.sweep.build import CellPlan
+from selfd.sweep.kinds import build_cell
 from selfd.sweep.config import CONF_DIR, Composer, ConfigError, merge_overrides, override_key, table_names
 
 # Config keys that say how or what to run, not what a cell is: not in its key or its params.

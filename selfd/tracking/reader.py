@@ -1,6 +1,8 @@
 """Reading finished cell runs back for the report: one pandas row per child run."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import pandas as pd
 
 from selfd.errors import SelfdError
@@ -52,3 +54,21 @@ def load_runs(uri: str, table: str) -> pd.DataFrame:
         raise SelfdError(f"{uri}: cannot read tracking runs: {first}") from exc
     frame = pd.DataFrame([_row(r) for r in runs], columns=None if runs else BASE_COLUMNS)
     return frame.sort_values("start_time", kind="stable").reset_index(drop=True)
+
+
+def fetch_artifact(uri: str, run_id: str, name: str, dst: str | Path) -> Path | None:
+    """Copy artefact `name` of run `run_id` to `dst` (a file path); None when the run has none."""
+    import shutil
+    import tempfile
+
+    client = _client(uri)
+    if name not in {a.path for a in client.list_artifacts(run_id)}:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        local = client.download_artifacts(run_id, name, tmp)
+        dst = Path(dst)
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        part = dst.with_name(dst.name + ".part")
+        shutil.copyfile(local, part)
+        part.replace(dst)  # a reader never sees half a figure
+    return dst

@@ -1,0 +1,51 @@
+"""Wall time of one seed of a table, from the stage log of the sweep that computed it.
+
+    python -m benchmarks.table_times +table=pseudo_labeling seed=1 [cache_dir=...] [other overrides]
+
+A table at the laptop profile takes tens of minutes, too long for `make bench`; the sweep's
+stage log records each stage's wall seconds as it computed it, so this sums them over the
+distinct stages of one seed's cells: what a cold sweep of that seed (local executor, one stage
+at a time) spends computing, without the sweep's own few seconds. Stages computed while other
+work shared the CPU read slower; the log's `pid` and `time` tell when that was.
+"""
+from __future__ import annotations
+
+import sys
+from collections import defaultdict
+
+from selfd.cli import run
+from selfd.errors import SelfdError
+from selfd.stages import Cache
+from selfd.sweep.cells import expand
+from selfd.sweep.config import Composer
+
+
+def stage_seconds(overrides: list[str]) -> tuple[dict[str, float], list[str], dict]:
+    """(seconds per stage name, labels of stages never computed, the composed top config)."""
+    compose = Composer()
+    top = compose(overrides)
+    cells = expand(overrides + ["seeds=1"], compose)
+    nodes = {n.ref: n for c in cells for n in c.plan.nodes.values()}
+    walls = {f"{e['stage']}/{e['key']}": e["wall_s"] for e in Cache(top["cache_dir"]).events()
+             if e["event"] == "computed"}
+    per_stage, missing = defaultdict(float), []
+    for ref, node in nodes.items():
+        if ref in walls:
+            per_stage[node.stage] += walls[ref]
+        else:
+            missing.append(node.label)
+    return dict(per_stage), missing, top
+
+
+def main(argv: list[str]) -> None:
+    per_stage, missing, top = stage_seconds(argv)
+    if missing:
+        raise SelfdError(f"{len(missing)} stage(s) of this seed have no computed entry in "
+                         f"{top['cache_dir']}/stage_log.jsonl (e.g. {missing[0]}): sweep it first")
+    total = sum(per_stage.values())
+    print(f"{' '.join(argv)}: {total / 60:.1f} min of stage wall time "
+          f"({', '.join(f'{k} {v / 60:.1f} min' for k, v in sorted(per_stage.items(), key=lambda kv: -kv[1]))})")
+
+
+if __name__ == "__main__":
+    run(main)

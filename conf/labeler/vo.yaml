@@ -1,0 +1,4 @@
+# No teacher: the visual-odometry trajectory is the label ("SelfD (VO)").
+defaults: [whatif_uniform]
+name: vo
+queries: 1

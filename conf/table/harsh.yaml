@@ -1,0 +1,19 @@
+# Table 3: the condition subsets (night, rain) of each target, for the baseline and SelfD
+# (what-if uniform) pre-trained and fine-tuned. The same stages as Table 2's rows: a sweep of
+# both computes them once. (The file format is described in architecture.yaml.)
+name: harsh
+title: Generalization to Harsh Conditions
+cell: selfd
+seeded: true
+overrides: [source=nuscenes_boston, 'targets=[nuscenes_singapore,argoverse,waymo]', labeler=whatif_uniform]
+rows:
+  bev_planner: [table.cell=supervised]
+  pretrained: [selfd.evaluate=pretrained]
+  finetuned: [selfd.evaluate=finetuned]
+columns:
+  - {target: nuscenes_singapore, subset: night}
+  - {target: argoverse, subset: rain}
+  - {target: argoverse, subset: night}
+  - {target: waymo, subset: rain}
+  - {target: waymo, subset: night}
+metrics: [ade, fde]

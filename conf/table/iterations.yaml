@@ -1,0 +1,18 @@
+# Table 6: a second SelfD iteration, the fine-tuned student of the first as the next teacher.
+# Iteration 1 is Table 2's what-if-uniform rows (the same stages). (Format: architecture.yaml.)
+name: iterations
+title: Additional Iterations
+cell: selfd
+seeded: true
+overrides: [source=nuscenes_boston, 'targets=[nuscenes_singapore,argoverse,waymo]', labeler=whatif_uniform]
+rows:
+  bev_planner: [table.cell=supervised]
+  iter1_pretrained: [selfd.iterations=1, selfd.evaluate=pretrained]
+  iter1_finetuned: [selfd.iterations=1, selfd.evaluate=finetuned]
+  iter2_pretrained: [selfd.iterations=2, selfd.evaluate=pretrained]
+  iter2_finetuned: [selfd.iterations=2, selfd.evaluate=finetuned]
+columns:
+  - {target: nuscenes_singapore, subset: all}
+  - {target: argoverse, subset: all}
+  - {target: waymo, subset: all}
+metrics: [ade, fde]

@@ -1,0 +1,26 @@
+# Table 2: pseudo-labelling strategies. Source nS-Boston (labelled), unlabelled web video
+# (profile.web_hours nominal hours); every student is evaluated on the three targets' val
+# splits (and on the source's own val split, to check that the domain shift is real).
+# Rows are cells of kind `selfd` (teacher -> label -> pre-train -> fine-tune, selfd/sweep/
+# recipes.py) unless they say otherwise. (The file format is described in architecture.yaml.)
+name: pseudo_labeling
+title: Pseudo-Labeling Strategies
+cell: selfd
+seeded: true
+overrides: [source=nuscenes_boston, 'targets=[nuscenes_singapore,argoverse,waymo,nuscenes_boston]']
+rows:
+  bev_planner: [table.cell=supervised]           # the teacher itself (shared by every row)
+  pretrained_vo: [labeler=vo, selfd.evaluate=pretrained]
+  pretrained_no_whatif: [labeler=no_whatif, selfd.evaluate=pretrained]
+  pretrained_whatif_prior: [labeler=whatif_prior, selfd.evaluate=pretrained]
+  pretrained_whatif_uniform: [labeler=whatif_uniform, selfd.evaluate=pretrained]
+  finetuned_fixmatch: [table.cell=fixmatch]
+  finetuned_vo: [labeler=vo]
+  finetuned_no_whatif: [labeler=no_whatif]
+  finetuned_whatif_prior: [labeler=whatif_prior]
+  finetuned_whatif_uniform: [labeler=whatif_uniform]
+columns:
+  - {target: nuscenes_singapore, subset: all}
+  - {target: argoverse, subset: all}
+  - {target: waymo, subset: all}
+metrics: [ade, fde, coll]

@@ -1,0 +1,50 @@
+"""label: pseudo-labels of an unlabelled store by a teacher (or by VO), paper Sec. 3.4.
+
+Config: {"labeler": LabelerConfig fields, `vo` nested}. Inputs: "frames" (a prepare entry of
+unlabelled frames), "teacher" (a train entry; not for the `vo` labeler), optional "prior" (the
+labelled source's prepare entry, for `whatif_prior`). Output: labels/ (a pseudo-labelled set,
+selfd/data/pseudo.py), metrics.json {"all": {kept_fraction, labels, frames, frames_per_s}}
+and whatif.png (Fig. 3: a few frames with their queries' plans on BEV axes).
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from selfd.data.pseudo import PseudoLabels
+from selfd.evaluate.metrics import write_json
+from selfd.labelers.figure import plot_whatif
+from selfd.labelers.label import LabelerConfig, label
+from selfd.stages.evaluate import METRICS
+from selfd.stages.prepare import open_store
+from selfd.stages.registry import StageContext, stage
+from selfd.stages.train import LABELS, load_planner
+from selfd.vo.odometry import VOConfig
+
+FIGURE = "whatif.png"
+
+
+def labeler_config(d: dict) -> LabelerConfig:
+    values = dict(d)
+    vo = VOConfig(**values.pop("vo", {}))
+    return LabelerConfig(**values, vo=vo)
+
+
+def open_labels(output: Path) -> PseudoLabels:
+    """The pseudo-labelled set a label stage wrote into `output` (its cache entry)."""
+    return PseudoLabels(Path(output) / LABELS)
+
+
+@stage("label", version="1")
+def label_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
+    frames = open_store(inputs["frames"])
+    teacher = load_planner(inputs["teacher"]) if "teacher" in inputs else None
+    prior = open_store(inputs["prior"]) if "prior" in inputs else None
+    start = time.perf_counter()
+    labels = label(teacher, frames, labeler_config(config["labeler"]), out / LABELS, ctx.eval_batch_size,
+                   ctx.device, prior=prior, teacher_key=inputs["teacher"].name if teacher else "")
+    seconds = time.perf_counter() - start
+    write_json({"all": {"kept_fraction": labels.manifest["kept_fraction"], "labels": len(labels),
+                        "frames": len(frames), "frames_per_s": len(frames) / max(seconds, 1e-9)}},
+               out / METRICS)
+    plot_whatif(frames, labels, out / FIGURE)

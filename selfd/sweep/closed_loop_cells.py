@@ -1,0 +1,65 @@
+"""Table 5's cells: planners trained in the suite's training town, driven in its testing town.
+
+A row trains on the labelled Town 1 split (the suite's train weathers only): the planner
+itself, or with closed_loop.unlabelled set, SelfD's recipe (selfd/sweep/recipes.py) with
+that planner as the teacher, pseudo-labelling unlabelled frames of those towns (all four
+weathers; one store holding the towns' frames one after the other). The row's model is then
+evaluated open loop (ADE / FDE on a labelled Town 2 split in all weathers) and closed loop
+(the Town 2 routes); both go under the target `town2`, the closed loop's subsets per weather.
+"""
+from __future__ import annotations
+
+from selfd.errors import SelfdError
+from selfd.evaluate.suites import get_suite
+from selfd.stages import Node
+from selfd.stages.closed_loop import recorded
+from selfd.sweep.build import CellPlan, evaluate_node, train_node
+from selfd.sweep.recipes import selfd_student
+
+
+def suite_node(cfg: dict, towns: list[str], split: str, labelled: bool, weathers: list[str] | None = None) -> Node:
+    """The suite_prepare stage of `towns`' split, sized by the profile (samples per town)."""
+    cl, data = cfg["closed_loop"], cfg["data"]
+    config = {"suite": cl["suite"], "towns": list(towns), "split": split, "samples": cl["samples"][split],
+              "size": list(cfg["profile"]["image_size"]), "labelled": labelled, "weathers": weathers,
+              "seed": data["seed"], "encoding": data["encoding"]}
+    return Node("suite_prepare", config, label=f"render {cl['suite']} {'+'.join(towns)}/{split}")
+
+
+def suite_train_cfg(cfg: dict) -> dict:
+    """cfg as train_node reads it: the suite's training town as the source, whose camera (the
+    suite's) the cil baseline projects with."""
+    cl = cfg["closed_loop"]
+    source = f"{cl['suite']}_{cl['train_town']}"
+    return cfg | {"source": source, "data": cfg["data"] | {"datasets": {source: {"camera": cl["suite"]}}}}
+
+
+def drive_node(cfg: dict, model: Node, weathers: list[str], name: str) -> Node:
+    cl = cfg["closed_loop"]
+    config = {"suite": cl["suite"], "town": cl["test_town"], "weathers": weathers, "routes": cl["routes"],
+              "record": cl["record"], "episode": cl["episode"], "seed": cfg["data"]["seed"]}
+    return Node("closed_loop", config, {"checkpoint": model.ref}, label=f"drive {name} in {cl['test_town']}")
+
+
+def closed_loop(cfg: dict, name: str) -> CellPlan:
+    cl, plan, tcfg = cfg["closed_loop"], CellPlan(), suite_train_cfg(cfg)
+    train, test, suite = cl["train_town"], cl["test_town"], get_suite(cl["suite"])
+    for town in (train, test, *(cl["unlabelled"] or [])):
+        suite.town(town)  # one-line errors now rather than in a stage
+    if not 1 <= cl["routes"] <= suite.n_routes:
+        raise SelfdError(f"closed_loop.routes must be in 1..{suite.n_routes}, got {cl['routes']}")
+    every = [suite.weather(w).name for w in cl["weathers"] or [w.name for w in suite.weathers]]
+    source = plan.add(f"suite.{train}.train", suite_node(cfg, [train], "train", labelled=True))
+    if cl["unlabelled"]:
+        frames = plan.add(f"suite.{'+'.join(cl['unlabelled'])}.unlabelled",
+                          suite_node(cfg, cl["unlabelled"], "unlabelled", labelled=False))
+        model = selfd_student(plan, tcfg, source, frames, name)
+    else:
+        model = plan.add("train", train_node(tcfg, source, f"train {name}"))
+    val = plan.add(f"suite.{test}.val", suite_node(cfg, [test], "val", labelled=True,
+                                                   weathers=[w.name for w in suite.weathers]))
+    evaluate = plan.add(f"evaluate.{test}", evaluate_node(cfg, model.ref, val.ref, f"evaluate {name} on {test}"))
+    drive = plan.add(f"closed_loop.{test}", drive_node(cfg, model, every, name))
+    plan.metrics[test] = [evaluate, drive]
+    plan.artifacts += [(drive, f) for f in recorded(drive.config)]
+    return plan

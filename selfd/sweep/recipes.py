@@ -1,0 +1,70 @@
+"""The SelfD recipe and FixMatch as cells (paper Sec. 3.4-3.5; Tables 2, 3, 4/8 and 6).
+
+selfd: teacher = the supervised planner on the source; then per iteration: the labeler
+pseudo-labels the unlabelled video's frames with the teacher -> a student pre-trained from
+scratch on the pseudo-labels -> fine-tuned on the clean source; the fine-tuned student is
+the next iteration's teacher. The row evaluates the last iteration's pre-trained or
+fine-tuned student (`selfd.evaluate`). Only the source and the unlabelled video are read:
+the targets' frames only ever reach evaluation.
+fixmatch: one joint training on the source plus the unlabelled video's frames.
+"""
+from __future__ import annotations
+
+from selfd.errors import SelfdError
+from selfd.stages import Node
+from selfd.stages.label import FIGURE
+from selfd.sweep.build import CellPlan, evaluate_targets, prepare_node, source_node, train_node
+
+STUDENTS = ("pretrained", "finetuned")
+
+
+def label_node(cfg: dict, frames: Node, teacher: Node | None, source: Node, label: str) -> Node:
+    """cfg's labeler on `frames` with `teacher` (the vo labeler needs none; whatif_prior reads the source)."""
+    labeler = dict(cfg["labeler"]) | {"seed": cfg["seed"]}
+    inputs = {"frames": frames.ref}
+    if labeler["name"] != "vo":
+        inputs["teacher"] = teacher.ref
+    if labeler["name"] == "whatif_prior":
+        inputs["prior"] = source.ref
+    return Node("label", {"labeler": labeler}, inputs, label=label)
+
+
+def unlabelled_node(plan: CellPlan, cfg: dict) -> Node:
+    name = cfg["selfd"]["unlabelled"]
+    return plan.add(f"prepare.{name}.train", prepare_node(cfg, name, "train"))
+
+
+def selfd_student(plan: CellPlan, cfg: dict, source: Node, frames: Node, name: str) -> Node:
+    """The recipe's chain from a teacher trained on `source` through cfg.selfd.iterations rounds
+    on `frames`, added to the plan; returns the student cfg.selfd.evaluate names."""
+    recipe = cfg["selfd"]
+    iterations, student = int(recipe["iterations"]), recipe["evaluate"]
+    if iterations < 1 or student not in STUDENTS:
+        raise SelfdError(f"selfd.iterations must be >= 1 and selfd.evaluate one of {STUDENTS} "
+                         f"(got {iterations}, {student!r})")
+    teacher = plan.add("teacher", train_node(cfg, source, f"train teacher ({name})"))
+    for i in range(1, iterations + 1):
+        labels = plan.add(f"label.{i}", label_node(cfg, frames, teacher, source, f"label {name} iteration {i}"))
+        pretrained = plan.add(f"pretrain.{i}", train_node(cfg, {"labels": labels, "frames": frames},
+                                                          f"pre-train {name} iteration {i}"))
+        teacher = plan.add(f"finetune.{i}", train_node(cfg, source, f"fine-tune {name} iteration {i}",
+                                                       init=pretrained))
+        plan.metrics[f"label{i}"] = labels
+    if cfg["labeler"]["name"] != "vo":
+        plan.artifacts.append((labels, FIGURE))
+    return pretrained if student == "pretrained" else teacher
+
+
+def selfd(cfg: dict, name: str) -> CellPlan:
+    plan = CellPlan()
+    source, frames = source_node(plan, cfg), unlabelled_node(plan, cfg)
+    return evaluate_targets(plan, cfg, selfd_student(plan, cfg, source, frames, name), name)
+
+
+def fixmatch(cfg: dict, name: str) -> CellPlan:
+    plan = CellPlan()
+    source, frames = source_node(plan, cfg), unlabelled_node(plan, cfg)
+    extra = {"fixmatch": dict(cfg["fixmatch"]) | {"seed": cfg["seed"]}}
+    model = plan.add("train", train_node(cfg, {"data": source, "unlabelled": frames}, f"train {name}",
+                                         extra=extra))
+    return evaluate_targets(plan, cfg, model, name)

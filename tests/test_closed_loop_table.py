@@ -1,0 +1,109 @@
+"""Table 5 (closed_loop) at the smoke profile through stages, cache, MLflow and the report; and
+its graph: one teacher, Town 2 frames only unlabelled or at evaluation, the suite's camera."""
+from __future__ import annotations
+
+import json
+
+import cv2
+import pytest
+from test_sweep import SMOKE, count, runs, sweep
+
+from selfd.errors import SelfdError
+from selfd.evaluate.controller import PIDGains
+from selfd.evaluate.suites import NOCRASH_REGULAR
+from selfd.report.build import build_report
+from selfd.report.layouts import BY_NAME
+from selfd.report.table_conf import declared_columns, load_table_conf
+from selfd.stages import Cache
+from selfd.stages.closed_loop import episode_config
+from selfd.stages.prepare import open_store
+from selfd.stages.train import planner_config
+from selfd.sweep.cells import expand
+
+TABLE = ["+table=closed_loop", *SMOKE]
+
+
+@pytest.fixture(scope="module")
+def table_sweep(module_sweeps):
+    """The table swept once into its own cache and database: (SweepResult, root)."""
+    (result,), root = module_sweeps("closed_loop_table", [TABLE])
+    return result, root
+
+
+def test_rows_share_one_teacher_and_train_on_town1_only():
+    cells = {c.row: c for c in expand(TABLE)}
+    assert list(cells) == ["cil_baseline", "bev_planner", "selfd_town1", "selfd_town1_2"]
+    teacher = cells["bev_planner"].plan.nodes["train"]
+    for row in ("selfd_town1", "selfd_town1_2"):
+        nodes = cells[row].plan.nodes
+        assert nodes["teacher"] == teacher and nodes["label.1"].config["labeler"]["name"] == "whatif_uniform"
+        assert nodes["evaluate.town2"].inputs["checkpoint"] == nodes["finetune.1"].ref
+    towns = {row: cells[row].plan.nodes[f"suite.{t}.unlabelled"].config["towns"]
+             for row, t in (("selfd_town1", "town1"), ("selfd_town1_2", "town1+town2"))}
+    assert towns == {"selfd_town1": ["town1"], "selfd_town1_2": ["town1", "town2"]}
+    for cell in cells.values():
+        nodes = cell.plan.nodes
+        learning = [n for n in nodes.values() if n.stage in ("train", "label")]
+        read = {ref for n in learning for ref in n.inputs.values()} - {n.ref for n in learning}
+        assert nodes["suite.town2.val"].ref not in read, cell.row
+        train = nodes["suite.town1.train"].config
+        assert train["labelled"] and train["weathers"] is None  # suite_samples: the train weathers only
+        assert cell.plan.metrics["town2"] == [nodes["evaluate.town2"], nodes["closed_loop.town2"]]
+    cil = cells["cil_baseline"].plan.nodes["train"].config["planner"]
+    assert cil["camera"] == "nocrash_regular" and teacher.config["planner"]["camera"] is None
+    assert planner_config(cil).camera == NOCRASH_REGULAR.camera(48, 32)
+
+
+def test_every_cell_has_its_numbers_and_artefacts(table_sweep):
+    result, root = table_sweep
+    assert not result.failed and len(result.logged) == 4
+    conf = load_table_conf("closed_loop")
+    columns = declared_columns(conf, BY_NAME["closed_loop"])
+    assert {m for _, _, m in columns} == {"ade", "fde", "sr", "rc", "coll_per_10km"}
+    from mlflow.tracking import MlflowClient
+    client = MlflowClient(f"sqlite:///{root / 'mlflow.db'}")
+    children = runs(root, "closed_loop")[1]
+    assert sorted(r.data.tags["row"] for r in children) == sorted(conf["rows"])
+    for run in children:
+        metrics = run.data.metrics
+        assert run.info.status == "FINISHED"
+        for target, subset, metric in columns:
+            assert metrics[f"{target}/{subset}/{metric}"] >= 0, (run.info.run_name, metric)
+        assert metrics["town2/day_clear/episodes"] == 1 and metrics["town2/all/n"] == 8
+        names = {a.path for a in client.list_artifacts(run.info.run_id)}
+        assert {"town2_r00_day_clear.mp4", "town2_r00_day_clear_topdown.png"} <= names, names
+
+    cache = Cache(root / "cache")
+    cell = next(c for c in expand(TABLE) if c.row == "selfd_town1_2")
+    drive = cache.path(cell.plan.nodes["closed_loop.town2"].ref)
+    episode = json.loads((drive / "episodes.json").read_text())[0]
+    video = cv2.VideoCapture(str(drive / episode["video"]))
+    assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == episode["steps"]  # one frame per policy call
+    assert (drive / episode["topdown"]).read_bytes()[:4] == b"\x89PNG"
+    union = open_store(cache.path(cell.plan.nodes["suite.town1+town2.unlabelled"].ref))
+    assert union.index["dataset"].value_counts().to_dict() == {"nocrash_regular_town1": 16,
+                                                               "nocrash_regular_town2": 16}
+    assert not union.labelled.any()
+
+
+def test_rerun_computes_nothing_and_the_report_shows_the_table(table_sweep, tmp_path, monkeypatch):
+    _, root = table_sweep
+    monkeypatch.chdir(root)
+    cache = Cache(root / "cache")
+    before = len(cache.events())
+    again = sweep(TABLE)
+    assert again.skipped == 4 and not again.logged and again.counts.stages == 0
+    assert not [e for e in cache.events()[before:] if e["event"] in ("started", "computed")]
+    assert count(cache, "computed", "train") == 6  # cil, the teacher, two pre-trained and fine-tuned students
+    build_report(f"sqlite:///{root / 'mlflow.db'}", tmp_path)
+    table = (tmp_path / "closed_loop.md").read_text()
+    assert "runs 4" in table and "selfd_town1_2" in table and "No runs yet" not in table
+
+
+def test_episode_config_from_plain_data():
+    cfg = episode_config({"max_stopped_s": 5.0, "traffic": {"cruise": 8.0},
+                          "controller": {"speed_pid": {"kp": 1.0, "ki": 0.1}, "aim": [0.4, 0.7, 0.4]}})
+    assert (cfg.max_stopped_s, cfg.traffic.cruise, cfg.controller.aim) == (5.0, 8.0, (0.4, 0.7, 0.4))
+    assert cfg.controller.speed_pid == PIDGains(1.0, 0.1) and cfg.timeout_speed == 2.0  # NoCrash's default
+    with pytest.raises(SelfdError, match="closed_loop episode config: .*timeout_sped"):
+        episode_config({"timeout_sped": 1.0})

@@ -1,0 +1,111 @@
+"""Tables 2, 3, 4/8, 6 and the hours curve at the smoke profile, through stages, cache, MLflow
+and the report; and the recipe's graph: one shared teacher, no target frame before evaluation."""
+from __future__ import annotations
+
+import json
+
+import pytest
+from test_sweep import SMOKE, count, runs
+
+from selfd.report.build import build_report
+from selfd.report.table_conf import declared_columns, load_table_conf
+from selfd.report.layouts import BY_NAME
+from selfd.stages import Cache
+from selfd.sweep.cells import expand
+
+TABLES = ("pseudo_labeling", "harsh", "iterations", "hours", "initial_dataset")
+
+
+@pytest.fixture(scope="module")
+def smoke_sweeps(module_sweeps):
+    """Every table swept once into one cache and database: {table: SweepResult}, the root."""
+    results, root = module_sweeps("selfd_tables", [[f"+table={t}", *SMOKE] for t in TABLES])
+    return dict(zip(TABLES, results)), root
+
+
+def _cells(table: str):
+    return expand([f"+table={table}", *SMOKE])
+
+
+def test_every_row_reads_one_teacher_and_no_target_frame_before_evaluation():
+    cells = _cells("pseudo_labeling")
+    by_row = {c.row: c for c in cells}
+    teacher = by_row["bev_planner"].plan.nodes["train"].ref
+    for cell in cells:
+        nodes = cell.plan.nodes
+        if "teacher" in nodes:
+            assert nodes["teacher"].ref == teacher
+        learning = [n for n in nodes.values() if n.stage in ("train", "label")]
+        read = {ref for n in learning for ref in n.inputs.values()}
+        allowed = {nodes["prepare.nuscenes_boston.train"].ref} | {n.ref for n in learning}
+        allowed |= {nodes[r].ref for r in nodes if r == "prepare.web.train"}
+        assert read <= allowed, f"{cell.row} trains on {read - allowed}"
+    assert by_row["finetuned_fixmatch"].plan.nodes["train"].inputs.keys() == {"data", "unlabelled"}
+    assert "teacher" not in by_row["finetuned_vo"].plan.nodes["label.1"].inputs
+    assert "prior" in by_row["finetuned_whatif_prior"].plan.nodes["label.1"].inputs
+
+
+def test_a_second_iteration_labels_with_the_first_fine_tuned_student():
+    nodes = next(c for c in _cells("iterations") if c.row == "iter2_finetuned").plan.nodes
+    assert nodes["label.2"].inputs["teacher"] == nodes["finetune.1"].ref
+    assert nodes["pretrain.2"].inputs["labels"] == nodes["label.2"].ref
+    assert nodes["finetune.2"].inputs["init"] == nodes["pretrain.2"].ref
+
+
+def test_every_table_fills_every_column(smoke_sweeps):
+    results, root = smoke_sweeps
+    for table, result in results.items():
+        assert not result.failed, result.failed
+        parents, children = runs(root, table)
+        conf = load_table_conf(table)
+        assert len(children) == len(conf["rows"])
+        for run in children:
+            assert run.info.status == "FINISHED"
+            for target, subset, metric in declared_columns(conf, BY_NAME[table]):
+                if subset == "all":  # smoke val splits are too small to hold every condition
+                    assert run.data.metrics[f"{target}/{subset}/{metric}"] >= 0, (table, run.info.run_name)
+    hours = sorted(float(r.data.tags["hours"]) for r in runs(root, "hours")[1])
+    assert hours == [0.5, 1.0, 1.5]
+
+
+def test_tables_share_their_stages(smoke_sweeps):
+    results, root = smoke_sweeps
+    assert results["harsh"].counts.computed == 0  # Table 3's cells are Table 2's stages
+    iterations = results["iterations"].counts
+    assert iterations.computed == 3 + 2 * 3  # iteration 2: label, pre-train, fine-tune; 3 targets x 2 students
+    cache = Cache(root / "cache")
+    assert count(cache, "computed", "label") == 4 + 1 + 2 + 3  # Table 2, iteration 2, hours, sources
+
+
+def test_label_stage_records_what_it_kept_and_draws_the_what_if_figure(smoke_sweeps):
+    _, root = smoke_sweeps
+    run = next(r for r in runs(root, "pseudo_labeling")[1] if r.data.tags["row"] == "finetuned_whatif_uniform")
+    assert run.data.metrics["label1/all/kept_fraction"] == 1.0  # the quality filter is off by default
+    assert run.data.metrics["label1/all/labels"] == 10 * run.data.metrics["label1/all/frames"]
+    from mlflow.tracking import MlflowClient
+    names = {a.path for a in MlflowClient(f"sqlite:///{root / 'mlflow.db'}").list_artifacts(run.info.run_id)}
+    assert "whatif.png" in names
+
+
+def test_report_of_the_smoke_tables(smoke_sweeps, tmp_path):
+    _, root = smoke_sweeps
+    written = {p.name for p in build_report(f"sqlite:///{root / 'mlflow.db'}", tmp_path)}
+    assert {"whatif.png", "hours.png", "pseudo_labeling.md", "initial_dataset.tex"} <= written
+    assert (tmp_path / "whatif.png").read_bytes()[:4] == b"\x89PNG"
+    index = (tmp_path / "index.md").read_text()
+    assert "largest at night" in index  # smoke val splits (8 frames) may hold no night frame
+    for claim in ("every target", "no clear gain", "worst pre-trained", "second iteration", "falls with hours"):
+        line = next(ln for ln in index.splitlines() if claim in ln)
+        assert "not run yet" not in line, line
+    table = (tmp_path / "pseudo_labeling.md").read_text()
+    assert "finetuned_whatif_uniform" in table and "whatif.png" in table
+
+
+def test_pretraining_epochs_are_sized_by_frames_not_labels(smoke_sweeps):
+    _, root = smoke_sweeps
+    cache = Cache(root / "cache")
+    cell = next(c for c in _cells("pseudo_labeling") if c.row == "pretrained_whatif_uniform")
+    history = json.loads((cache.path(cell.plan.nodes["pretrain.1"].ref) / "history.json").read_text())
+    frames = json.loads((cache.path(cell.plan.nodes["label.1"].ref) / "metrics.json").read_text())["all"]["frames"]
+    profile = cell.config["profile"]
+    assert history["steps"] == -(-profile["epochs"] * frames // profile["batch_size"])
