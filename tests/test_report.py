@@ -9,7 +9,8 @@ from selfd.report.__main__ import main
 from selfd.report.aggregate import latest_per_cell
 from selfd.report.build import build_report
 from selfd.report.claims import (CLAIMS, FAILS, HOLDS, NOT_RUN, best_of, better, better_on_every_target,
-                                 falls_with_hours, largest_gain_at, no_clear_gain)
+                                 domain_shift, falls_with_hours, largest_gain_at,
+                                 no_clear_gain)
 from selfd.report.curves import plot_hours_curve
 from selfd.tracking import Tracker
 
@@ -175,6 +176,9 @@ def test_gain_claims_on_crafted_numbers():
     assert night.status == FAILS and "+50 % night" in night.evidence    # t2 has no gain at night
     assert largest_gain_at("new", "base", "night")(df[df["target"] == "t1"]).status == HOLDS
     assert largest_gain_at("new", "base", "rain")(df).status == NOT_RUN
+    assert domain_shift("base", "t1", ("t2",))(df).status == HOLDS       # 1.02 at home, 2.01 away
+    assert domain_shift("base", "t2", ("t1",))(df).status == FAILS
+    assert domain_shift("base", "t3", ("t1",))(df).status == NOT_RUN
 
 
 def test_hours_curve_from_synthetic_runs(tmp_path):

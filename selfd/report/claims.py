@@ -13,6 +13,7 @@ import pandas as pd
 from selfd.report.layouts import DATASET_LABELS, METRIC_LABELS, better_sign, column_label
 
 HOLDS, FAILS, NOT_RUN = "holds", "does not hold", "not run yet"
+TARGETS = ("nuscenes_singapore", "argoverse", "waymo")  # the paper's targets for an nS-Boston source
 
 
 @dataclass(frozen=True)
@@ -82,19 +83,33 @@ def best_of(row: str, prefix: str, metric: str = "ade", target: str = "nuscenes_
     return check
 
 
-def better_on_every_target(a: str, b: str, metric: str = "ade",
-                           subset: str = "all") -> Callable[[pd.DataFrame], Verdict]:
-    """Row a is better than row b on each target both were evaluated on."""
+def better_on_every_target(a: str, b: str, metric: str = "ade", subset: str = "all",
+                           targets: tuple[str, ...] = ()) -> Callable[[pd.DataFrame], Verdict]:
+    """Row a is better than row b on each of `targets` (default: every target both have)."""
     def check(df):
-        picked = df[(df["metric"] == metric) & (df["subset"] == subset)]
-        def targets_of(row):
-            return set(picked[picked["row"] == row]["target"])
-        targets = sorted(targets_of(a) & targets_of(b))
-        if not targets:
+        names = sorted(set(targets) & set(_targets(df, (a, b), metric, subset)) if targets
+                       else _targets(df, (a, b), metric, subset))
+        if not names:
             return _missing([a, b], "rows (on a common target)")
-        verdicts = [better(a, b, metric, t, subset)(df) for t in targets]
+        verdicts = [better(a, b, metric, t, subset)(df) for t in names]
         holds = all(v.status == HOLDS for v in verdicts)
         return Verdict(HOLDS if holds else FAILS, "; ".join(v.evidence for v in verdicts))
+    return check
+
+
+def domain_shift(row: str, source: str, targets: tuple[str, ...], metric: str = "ade",
+                 subset: str = "all") -> Callable[[pd.DataFrame], Verdict]:
+    """Row's error on each target exceeds its error on its own source's held-out split."""
+    def check(df):
+        home = _stat(df, row, metric, source, subset)
+        away = {t: s for t in targets if (s := _stat(df, row, metric, t, subset)) is not None}
+        if home is None or not away:
+            return _missing([row], f"evaluations on {source} and the targets")
+        sign = better_sign(metric)
+        holds = all(sign * (home[0] - s[0]) > 0 for s in away.values())
+        shown = "; ".join(_show(column_label((t, subset, metric)), s) for t, s in away.items())
+        return Verdict(HOLDS if holds else FAILS,
+                       f"{row}: {_show(column_label((source, subset, metric)), home)} (own source) vs {shown}")
     return check
 
 
@@ -171,11 +186,13 @@ CLAIMS = [
           better("bev_command_speed", "bev_single_branch")),
     Claim("architecture", "Dropping speed (bev_command) hurts more than dropping command (bev_speed)",
           better("bev_speed", "bev_command")),
+    Claim("pseudo_labeling", "The domain shift is real: the baseline's error on every target exceeds its "
+          "error on its own source's held-out split", domain_shift("bev_planner", "nuscenes_boston", TARGETS)),
     Claim("pseudo_labeling", "Fine-tuned what-if-uniform beats the baseline on every target",
-          better_on_every_target("finetuned_whatif_uniform", "bev_planner")),
+          better_on_every_target("finetuned_whatif_uniform", "bev_planner", targets=TARGETS)),
     Claim("pseudo_labeling", "Self-training without what-if (fine-tuned no_whatif) gives no clear gain "
           "over the baseline", no_clear_gain("finetuned_no_whatif", "bev_planner",
-                                             targets=("nuscenes_singapore", "argoverse", "waymo"))),
+                                             targets=TARGETS)),
     Claim("pseudo_labeling", "VO pre-training is the worst pre-trained row",
           best_of("pretrained_vo", "pretrained_", worst=True)),
     Claim("harsh", "SelfD's (fine-tuned) gain over the baseline is largest at night",

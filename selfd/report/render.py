@@ -90,8 +90,10 @@ def setting_details(runs: pd.DataFrame) -> str:
     keys = [c[len("params."):] for c in sorted(runs.columns) if c.startswith("params.")]
     keys = [k for k in keys if _SETTING_KEY.fullmatch(k)]
     keys = [k for k in keys if k.startswith("profile.")] or keys
+    closed_loop = "tags.table" in runs and (runs["tags.table"] == "closed_loop").all()
+    keys = [k for k in keys if ("closed_loop." in k) == closed_loop or not k.startswith("profile.closed_loop")]
     found = []
-    for key in keys[:8]:
+    for key in keys[:10]:
         values = sorted(map(str, runs[f"params.{key}"].dropna().unique()))
         found.append(f"{key}={'|'.join(values)}")
     return ", ".join(found)
