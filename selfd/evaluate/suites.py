@@ -192,7 +192,9 @@ def suite_samples(suite: Suite, town: str, samples: int, image_size: tuple[int, 
     """Expert driving in a suite town as Samples (Table 5's training and open-loop data), seen
     by the suite's camera: scenes of scene_seconds on random routes in the town's regular
     traffic, key frames at sample_hz, one weather per scene cycling over `weathers` (default:
-    the train weathers if labelled, all four if not). Scenes are seeded by (town, split, seed):
+    the train weathers if labelled, all four if not). Every other scene starts with the expert
+    at rest and is sampled from then on: NoCrash episodes start at rest, and a planner that
+    never saw the car pull away from a standstill keeps it standing. Scenes are seeded by (town, split, seed):
     give the labelled and the unlabelled portion of a town different splits."""
     st = suite.town(town)
     tw, _ = load_town(st.config)
@@ -204,14 +206,16 @@ def suite_samples(suite: Suite, town: str, samples: int, image_size: tuple[int, 
     for scene in count():
         rng = np.random.default_rng(stable_seed(suite.name, town, split, scene, seed))
         profile = DriverProfile(cruise=float(rng.uniform(7.0, 10.0)))
-        ep = simulate(tw, profile, WARMUP_S + scene_seconds + K * DT + SIM_DT, st.n_traffic, rng, SIM_DT)
+        at_rest = scene % 2 == 1
+        ep = simulate(tw, profile, WARMUP_S + scene_seconds + K * DT + SIM_DT, st.n_traffic, rng, SIM_DT,
+                      start_at_rest=at_rest)
         w = chosen[scene % len(chosen)]
         app = w.appearance(st.palette)
         static, _ = painted_scene(tw, app)
         meta = dict(dataset=f"{suite.name}_{town}", split=split, scene=f"{suite.name}-{town}-{split}-{scene:05d}",
                     city=st.palette, time_of_day=w.time_of_day, weather=w.weather, labelled=labelled)
         for j in range(int(scene_seconds * sample_hz)):
-            k = first + j * stride
+            k = (0 if at_rest else first) + j * stride
             boxes = Boxes.concat([static, moving_boxes(ep, k)])
             image = renderer.render(tuple(ep.ego[k, :3]), boxes, tw.lights, app, rng)
             yield Sample(image, float(ep.ego[k, 3]), int(ep.command[k]), waypoints(ep, k) if labelled else None,

@@ -19,7 +19,7 @@ from selfd.stages.prepare import STORE
 from selfd.stages.registry import StageContext, stage
 
 
-@stage("suite_prepare", version="1")
+@stage("suite_prepare", version="2")  # 2: every other scene starts at rest
 def suite_prepare_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
     suite, size, n = get_suite(config["suite"]), tuple(config["size"]), int(config["samples"])
     if n < 1 or not config["towns"]:

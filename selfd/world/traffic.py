@@ -369,11 +369,13 @@ class TrafficWorld:
 
 
 def simulate(town: Town, profile: DriverProfile, duration_s: float, n_traffic: int,
-             rng: np.random.Generator, dt: float = 0.1) -> Episode:
+             rng: np.random.Generator, dt: float = 0.1, start_at_rest: bool = False) -> Episode:
     """The expert ego on an endless random route among n_traffic expert vehicles (fewer if the
-    town has no room for them 25 m apart)."""
+    town has no room for them 25 m apart), from its cruise speed or, start_at_rest, standing."""
     world = TrafficWorld(town, profile, rng, dt)
     world.reset(n_traffic)
+    if start_at_rest:
+        world.state[0, 3] = 0.0
     steps = int(round(duration_s / dt))
     n = len(world.drivers) - 1
     ego, command, others = np.empty((steps, 4)), np.empty(steps, np.int8), np.empty((steps, n, 5), np.float32)
