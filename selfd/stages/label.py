@@ -11,7 +11,6 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from selfd.data.pseudo import PseudoLabels
 from selfd.evaluate.metrics import write_json
 from selfd.labelers.figure import plot_whatif
 from selfd.labelers.label import LabelerConfig, label
@@ -28,11 +27,6 @@ def labeler_config(d: dict) -> LabelerConfig:
     values = dict(d)
     vo = VOConfig(**values.pop("vo", {}))
     return LabelerConfig(**values, vo=vo)
-
-
-def open_labels(output: Path) -> PseudoLabels:
-    """The pseudo-labelled set a label stage wrote into `output` (its cache entry)."""
-    return PseudoLabels(Path(output) / LABELS)
 
 
 @stage("label", version="1")

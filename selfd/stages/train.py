@@ -1,8 +1,8 @@
 """train: a planner trained on a prepared store (optionally starting from another's weights).
 
 Config: {"planner": PlannerConfig fields, with `camera` the world preset (or closed-loop suite,
-selfd/evaluate/suites.py) whose camera the cil baseline projects with (None otherwise); "train": TrainConfig fields that change the result;
-"loss": LossConfig fields; optional "fixmatch": FixMatchConfig fields}. Inputs, one of:
+selfd/evaluate/suites.py) whose camera the cil baseline projects with (None otherwise);
+"train": TrainConfig fields that change the result; "loss": LossConfig fields; optional "fixmatch": FixMatchConfig fields}. Inputs, one of:
   "data"                a prepare entry: supervised training on its labelled rows;
   "data", "unlabelled"  with config "fixmatch": FixMatch on the labelled store + web frames;
   "labels", "frames"    a label entry and the prepare entry it labelled: pre-training on the
