@@ -7,11 +7,14 @@ import sys
 
 import numpy as np
 import pytest
+import yaml
 
 from selfd.data.schema import DT, FORWARD, K, LEFT, RIGHT, to_ego_frame
 from selfd.data.store import Store
-from selfd.world.generate import SIM_DT, SplitSpec, frame_steps, render_scene, setup_scene, town_config
+from selfd.world.generate import (SIM_DT, SplitSpec, draw_look, frame_steps, render_scene, setup_scene,
+                                  town_config, town_seed)
 from selfd.world.presets import PRESETS, get_preset
+from selfd.world.webvideo import WebSpec, web_statistics
 
 SMALL = (64, 36)
 
@@ -89,12 +92,41 @@ def test_prepare_is_deterministic_and_seeded(tmp_path):
 
 def test_prepare_web_renders_video_and_reads_it_back(tmp_path):
     out = tmp_path / "web"
-    r = prepare("source=web", "hours=0.02", "fps=1", "video_fps=4", "size=48x32", f"out={out}")
+    r = prepare("source=web", "hours=0.01", "fps=1", "video_fps=4", "size=48x32", f"out={out}")
     assert r.returncode == 0, r.stderr
     store = Store(out)
-    assert len(store) == 120  # 0.02 h = 72 s of driving -> one whole 120 s video, sampled at 1 fps
+    stats = web_statistics(WebSpec(0.01, 3600.0, 4.0, (48, 32)), fps=1.0)  # 36 s: two 20-30 s clips
+    assert stats["clips"] == 2 == store.index["scene"].nunique() and len(store) == stats["frames"]
     assert not store.index["labelled"].any()
-    assert (tmp_path / "web.videos" / "web_00000.truth.npz").exists()
+    assert (tmp_path / "web.videos" / "web_00001.truth.npz").exists()
+
+
+def test_web_is_many_short_clips_and_more_hours_extend_fewer():
+    few, more = WebSpec(1.0, 170.0).looks, WebSpec(3.0, 170.0).looks
+    assert more[:len(few)] == few and len(more) > 2.5 * len(few)  # a superset, drawn clip by clip
+    assert all(20.0 <= look.seconds <= 30.0 for look in more)
+    assert len({(look.camera.fov_deg, look.handedness, look.appearance) for look in more}) == len(more)
+
+
+def test_laptop_web_hours_are_web_scale():
+    laptop = yaml.safe_load(open("conf/profile/laptop.yaml"))
+    hours = laptop["hours"]
+    stats = web_statistics(WebSpec(laptop["web_hours"], laptop["web_seconds_per_hour"]))
+    source_frames = round(get_preset("nuscenes_boston").paper_samples * laptop["scale"])
+    assert stats["clips"] >= 60 and stats["frames"] >= 5 * source_frames and max(hours) >= 10 * min(hours)
+    assert stats["night"] > 0.2 and stats["rain"] > 0.15 and 0.3 < stats["left_hand"] < 0.7
+    assert stats["fov_deg_max"] - stats["fov_deg_min"] > 40
+
+
+def test_val_splits_have_power_in_unseen_towns():
+    val = SplitSpec("nuscenes_singapore", "val", 480, SMALL)
+    looks = [draw_look(val, s) for s in range(val.scenes)]
+    assert val.scenes == 60 and len({look.town for look in looks}) == 8
+    assert sum(look.appearance.time_of_day == "night" for look in looks) >= 10
+    train_towns = {town_seed(SplitSpec("nuscenes_singapore"), i) for i in range(4)}
+    assert not train_towns & {town_seed(val, look.town) for look in looks}
+    samples = render_scene(val, 0)
+    assert len(samples) == 8 and np.allclose(np.diff([s.meta["timestamp"] for s in samples]), 2.5)
 
 
 @pytest.mark.parametrize("args, message", [

@@ -8,22 +8,30 @@
 # at 60 samples/s. Table 1 is 6 such trainings (~9 min) plus ~10 s of rendering and a few
 # seconds per evaluation: within ~10 min. 128x72 rather than 160x90 buys 1.5x more training
 # in the same time, which matters more here than resolution; resnet18 rather than the paper's
-# resnet34 halves the step time. Web video: 10 nominal hours of 30 s each = 300 s of driving,
-# 600 frames at 2 fps - about the size of the labelled set, as pre-training on it should be.
+# resnet34 halves the step time. Web video: short clips of 20-30 s (each its own town, traffic
+# side, day/dusk/night 50/20/30 %, clear/cloudy/rain 40/35/25 % and camera rig: HFOV 45-100 deg,
+# height 1.1-2.6 m, pitch -3..10 deg, +-0.6 m lateral), one nominal hour = 170 s of driving: 10 h
+# = 69 clips, 1,715 s, 3,432 frames at 2 fps = 5.3x the 650 source frames (the paper: 10 h ~ 5.5x
+# nS-Boston). A larger `hours` adds clips to a smaller one's (a superset). Rendering the 10 h
+# (10 fps mp4) takes ~2 min on 2 cores; pre-training on it for 8 epochs is 27K samples (~7.5 min).
+# Eval splits: every val split is 480 frames = 60 scenes of 8 frames (every 5th key frame) in 8
+# towns the training never sees; conditions are stratified, so nS-Singapore val has 15 night
+# scenes, Waymo 11 night / 4 rain, nS-Boston 12 rain, Argoverse 3 night / 1 rain.
 # All of this is far below the paper's setting (profile=paper); every report says so.
 name: laptop
 image_size: [128, 72]        # W x H of stored frames and of the planner input
 backbone: resnet18
-scale: 0.05                  # share of the paper's split sizes (Sec. 4.1); val = a quarter of that
-samples: null                # null: sizes from scale
+scale: 0.05                  # share of the paper's split sizes (Sec. 4.1) for the train splits
+samples: {val: 480}          # exact frames per split where given (val: 60 scenes x 8); else from scale
 epochs: 8
 batch_size: 32
 lr: 1.0e-3
 checkpoint_every_steps: null  # last.pt after every epoch (~11 s): a checkpoint is ~140 MB
 amp: false
 web_hours: 10.0              # nominal hours of web video (Table 2's 10 h) ...
-web_seconds_per_hour: 30.0   # ... each rendered as 30 s of driving
-hours: [5.0, 10.0, 20.0]     # Fig. 7's x axis (the paper: 10 .. 100 h); 20 h doubles pre-training
+web_seconds_per_hour: 170.0  # ... each rendered as 170 s of driving (10 h: 69 clips, 3,432 frames)
+hours: [1.0, 3.0, 10.0]      # Fig. 7's x axis, 10x like the paper's 10 .. 100 h; 10 h is Table 2's
+                             # (shared); 1 h and 3 h add 7 + 21 clips' pre-training (~3 min)
 # Table 5 (closed_loop: 4 rows = 6 trainings, the union's pre-training twice as long, 2 labellings,
 # 4 x routes x weathers episodes), sized for ~15 min: 320 labelled Town 1 samples x 8 epochs is
 # ~52 s per training at bench_train's 49.5 samples/s (~6 min in all). Town 2's routes are 252-330 m

@@ -19,7 +19,7 @@ from selfd.data.schema import DT, K, Sample, to_ego_frame
 from selfd.errors import SelfdError
 from selfd.world.appearance import Appearance, get_palette, paint_boxes, random_appearance
 from selfd.world.camera import Camera
-from selfd.world.presets import Preset, get_preset
+from selfd.world.presets import Preset, draw, get_preset
 from selfd.world.render import Renderer
 from selfd.world.scene import VEHICLE, Boxes
 from selfd.world.town import Town, TownConfig, make_town
@@ -29,6 +29,9 @@ SPLITS = ("train", "val")
 WARMUP_S = 2.0  # skip the ego's start from standstill
 AGENT_RANGE = 60.0  # metres: agents farther than this at every future step are dropped
 SIM_DT = 0.1
+# Val splits keep every 5th key frame (8 of a 20 s scene's 40, 2.5 s apart): a scene's frames are
+# correlated, so evaluation power comes from scenes, and subsampled frames keep most of it cheaply.
+EVAL_STRIDE = 5
 
 
 @dataclass(frozen=True)
@@ -50,9 +53,14 @@ class SplitSpec:
         return preset
 
     @property
+    def stride(self) -> int:
+        """Key frames per kept frame: val splits keep 1 in EVAL_STRIDE (power comes from scenes)."""
+        return EVAL_STRIDE if self.split == "val" else 1
+
+    @property
     def frames_per_scene(self) -> int:
         p = get_preset(self.preset)
-        return int(p.scene_seconds * p.sample_hz)
+        return len(frame_steps(p, seconds=p.scene_seconds[0], stride=self.stride))
 
     @property
     def scenes(self) -> int:
@@ -71,28 +79,86 @@ def town_config(preset: Preset, seed: int) -> TownConfig:
     return TownConfig(seed=seed, style=style, handedness=side, blocks=(4, 4))
 
 
+def town_index(spec: SplitSpec, scene: int) -> int:
+    """The split's town a scene drives in: scenes cycle through the split's towns."""
+    preset = get_preset(spec.preset)
+    towns = preset.val_towns if spec.split == "val" else preset.towns
+    return scene if towns is None else scene % towns
+
+
+def town_seed(spec: SplitSpec, index: int) -> int:
+    return stable_seed(spec.preset, spec.split, index, spec.seed)
+
+
 def make_split_town(spec: SplitSpec, index: int) -> Town:
     return _split_town(spec.preset, spec.split, index, spec.seed)
 
 
-@lru_cache(maxsize=8)  # a split's scenes cycle through a few towns: build each once per process
+@lru_cache(maxsize=12)  # a split's scenes cycle through a few towns: build each once per process
 def _split_town(preset: str, split: str, index: int, seed: int) -> Town:
-    return make_town(town_config(get_preset(preset), stable_seed(preset, split, index, seed)))
+    return make_town(town_config(get_preset(preset), town_seed(SplitSpec(preset, split, seed=seed), index)))
 
 
-def simulate_scene(spec: SplitSpec, scene: int, town: Town) -> tuple[Episode, np.random.Generator]:
+def stratified(probs: dict[str, float], u: float) -> str:
+    """The condition whose share of the cumulative distribution holds u in [0, 1)."""
+    keys = list(probs)
+    cdf = np.cumsum([probs[k] for k in keys]) / sum(probs.values())
+    return keys[min(int(np.searchsorted(cdf, u, side="right")), len(keys) - 1)]
+
+
+def scene_conditions(spec: SplitSpec, scene: int) -> tuple[str, str]:
+    """Time of day and weather of a scene, drawn as two Weyl sequences (golden ratio, sqrt 2)
+    from random offsets: each scene's condition follows the preset's shares, and any run of n
+    scenes holds each condition n x share times to within a scene or two, so even a 60-scene
+    val split has its expected night and rain subsets, and a longer run extends a shorter one."""
+    preset = get_preset(spec.preset)
+    offset = np.random.default_rng(stable_seed(spec.preset, spec.split, "conditions", spec.seed)).random(2)
+    u = (offset + scene * np.array([0.6180339887498949, 0.4142135623730951])) % 1.0
+    return (stratified(preset.time_probs or {"day": 1.0}, u[0]),
+            stratified(preset.weather_probs or {"clear": 1.0}, u[1]))
+
+
+@dataclass(frozen=True)
+class SceneLook:
+    """What a scene draws before its town is built and its traffic simulated (cheap to draw)."""
+
+    seconds: float  # length of the scene's driving
+    appearance: Appearance
+    camera: Camera
+    town: int  # index of its town in the split
+    handedness: str
+    render_seed: int
+
+
+def draw_look(spec: SplitSpec, scene: int) -> SceneLook:
+    """A scene's length, conditions, city palette and camera rig (deterministic)."""
+    preset = get_preset(spec.preset)
+    rng = np.random.default_rng(stable_seed(spec.preset, spec.split, "look", scene, spec.seed))
+    seconds = draw(rng, preset.scene_seconds)
+    time, weather = scene_conditions(spec, scene)
+    app = random_appearance(rng, {time: 1.0}, {weather: 1.0}, get_palette(preset.city, rng))
+    camera = preset.rig.sample(rng, *spec.image_size)
+    index = town_index(spec, scene)
+    return SceneLook(seconds, app, camera, index, town_config(preset, town_seed(spec, index)).handedness,
+                     int(rng.integers(2**31)))
+
+
+def simulate_scene(spec: SplitSpec, scene: int, town: Town, seconds: float
+                   ) -> tuple[Episode, np.random.Generator]:
     preset = get_preset(spec.preset)
     rng = np.random.default_rng(stable_seed(spec.preset, spec.split, "scene", scene, spec.seed))
     profile = DriverProfile(cruise=float(rng.uniform(*preset.cruise_speed)))
     n_traffic = int(rng.integers(preset.traffic[0], preset.traffic[1] + 1))
-    seconds = WARMUP_S + preset.scene_seconds + K * DT + SIM_DT
-    return simulate(town, profile, seconds, n_traffic, rng, dt=SIM_DT), rng
+    return simulate(town, profile, WARMUP_S + seconds + K * DT + SIM_DT, n_traffic, rng, dt=SIM_DT), rng
 
 
-def frame_steps(preset: Preset, fps: float | None = None) -> np.ndarray:
-    """Simulation step of every sampled frame of a scene."""
+def frame_steps(preset: Preset, fps: float | None = None, seconds: float | None = None,
+                stride: int = 1) -> np.ndarray:
+    """Simulation step of every sampled frame of a scene (every stride-th, of `seconds`:
+    default the preset's shortest scene)."""
     hz = fps or preset.sample_hz
-    times = WARMUP_S + np.arange(int(round(preset.scene_seconds * hz))) / hz
+    seconds = preset.scene_seconds[0] if seconds is None else seconds
+    times = WARMUP_S + np.arange(0, int(round(seconds * hz)), stride) / hz
     return np.round(times / SIM_DT).astype(int)
 
 
@@ -128,11 +194,18 @@ class SceneView:
 
     town: Town
     episode: Episode
-    appearance: Appearance
-    camera: Camera
+    look: SceneLook
     renderer: Renderer
     static: Boxes  # the town's boxes painted in the city palette
     rng: np.random.Generator  # draws rain and sensor noise, frame by frame
+
+    @property
+    def appearance(self) -> Appearance:
+        return self.look.appearance
+
+    @property
+    def camera(self) -> Camera:
+        return self.look.camera
 
     def frame(self, step: int) -> np.ndarray:
         boxes = Boxes.concat([self.static, moving_boxes(self.episode, step)])
@@ -142,30 +215,26 @@ class SceneView:
 
 def setup_scene(spec: SplitSpec, scene: int) -> SceneView:
     """Town, expert episode, conditions and camera of one scene (deterministic)."""
-    preset = get_preset(spec.preset)
-    towns = scene + 1 if preset.towns is None else max(1, preset.towns // (1 + (spec.split == "val")))
-    town = make_split_town(spec, scene % towns)
-    ep, rng = simulate_scene(spec, scene, town)
-    palette = get_palette(preset.city, rng)
-    app = random_appearance(rng, time_probs=preset.time_probs, weather_probs=preset.weather_probs,
-                            palette=palette)
-    camera = preset.rig.sample(rng, *spec.image_size)
-    renderer = Renderer(camera, town.ground, seed=int(rng.integers(2**31)))
-    return SceneView(town, ep, app, camera, renderer, paint_boxes(town.boxes, palette, rng), rng)
+    look = draw_look(spec, scene)
+    town = make_split_town(spec, look.town)
+    ep, rng = simulate_scene(spec, scene, town, look.seconds)
+    renderer = Renderer(look.camera, town.ground, seed=look.render_seed)
+    return SceneView(town, ep, look, renderer, paint_boxes(town.boxes, look.appearance.palette, rng), rng)
 
 
 def render_scene(spec: SplitSpec, scene: int) -> list[Sample]:
-    """All samples of one scene at the preset's key-frame rate."""
+    """The samples of one scene: its key frames (every spec.stride-th)."""
     preset = get_preset(spec.preset)
     view = setup_scene(spec, scene)
     ep, app = view.episode, view.appearance
     meta = dict(dataset=spec.preset, split=spec.split, scene=f"{spec.preset}-{spec.split}-{scene:05d}",
                 city=preset.city, time_of_day=app.time_of_day, weather=app.weather)
+    steps = frame_steps(preset, seconds=view.look.seconds, stride=spec.stride)
     return [Sample(view.frame(step), float(ep.ego[step, 3]), int(ep.command[step]),
                    waypoints(ep, step) if preset.labelled else None,
                    dict(meta, frame=j, timestamp=float(ep.t[step]), labelled=preset.labelled),
                    future_agents(ep, step, view.town.parked))
-            for j, step in enumerate(frame_steps(preset))]
+            for j, step in enumerate(steps)]
 
 
 def _render_star(args: tuple[SplitSpec, int]) -> list[Sample]:

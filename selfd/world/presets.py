@@ -26,9 +26,13 @@ class Rig:
     lateral_offset: tuple[float, float] = (0.0, 0.0)
 
     def sample(self, rng: np.random.Generator, width: int, height: int) -> Camera:
-        u = lambda r: float(r[0] if r[0] == r[1] else rng.uniform(*r))  # noqa: E731
-        return Camera(width, height, fov_deg=u(self.fov_deg), mount_height=u(self.mount_height),
-                      pitch_deg=u(self.pitch_deg), lateral_offset=u(self.lateral_offset))
+        return Camera(width, height, fov_deg=draw(rng, self.fov_deg), mount_height=draw(rng, self.mount_height),
+                      pitch_deg=draw(rng, self.pitch_deg), lateral_offset=draw(rng, self.lateral_offset))
+
+
+def draw(rng: np.random.Generator, bounds: tuple[float, float]) -> float:
+    """A uniform draw from (low, high); equal bounds are a fixed value and draw nothing."""
+    return float(bounds[0] if bounds[0] == bounds[1] else rng.uniform(*bounds))
 
 
 @dataclass(frozen=True)
@@ -44,9 +48,10 @@ class Preset:
     traffic: tuple[int, int] = (4, 10)  # moving vehicles per scene
     paper_samples: int = 0  # Sec. 4.1 size; the profile's scale multiplies it
     labelled: bool = True
-    scene_seconds: float = 20.0  # like a nuScenes scene
+    scene_seconds: tuple[float, float] = (20.0, 20.0)  # drawn per scene; 20 s like a nuScenes scene
     sample_hz: float = 2.0  # key-frame rate
-    towns: int | None = 4  # towns in the train split (val: half as many, never seen); None: one per scene
+    towns: int | None = 4  # towns in the train split; None: one per scene
+    val_towns: int = 8  # towns of the val split, never seen in training (scenes cycle through them)
 
 
 PRESETS = {p.name: p for p in [
@@ -69,7 +74,7 @@ PRESETS = {p.name: p for p in [
     Preset("web", "web", "random", "random",
            Rig((45.0, 100.0), (1.1, 2.6), (-3.0, 10.0), (-0.6, 0.6)),
            {"day": 0.5, "dusk": 0.2, "night": 0.3}, {"clear": 0.4, "cloudy": 0.35, "rain": 0.25},
-           cruise_speed=(5.0, 14.0), traffic=(2, 14), labelled=False, scene_seconds=120.0, towns=None),
+           cruise_speed=(5.0, 14.0), traffic=(2, 14), labelled=False, scene_seconds=(20.0, 30.0), towns=None),
 ]}
 
 

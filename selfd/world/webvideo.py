@@ -1,7 +1,11 @@
 """The `web` preset as real web video: mp4 files written with OpenCV's VideoWriter, read back
 later by the same video adapter a user's own folder of driving videos goes through.
 
-Beside each video a `<name>.truth.npz` keeps the expert's trajectory (for measuring visual
+The set is many short clips (20-30 s each, like the web's short driving videos), each its own
+town, traffic side, conditions and camera rig, drawn per clip from the web preset. Clip i is
+the same for every `hours` (its draws depend only on i and the seed), and clips are added until
+the driving reaches hours x seconds_per_hour, so a larger `hours` is a superset of a smaller
+one. Beside each video a `<name>.truth.npz` keeps the expert's trajectory (for measuring visual
 odometry, never for training). `seconds_per_hour` scales how much driving one nominal hour
 stands for (3600 = real time; the laptop profile renders less and says so).
 """
@@ -12,6 +16,7 @@ import os
 import shutil
 import uuid
 from dataclasses import asdict, dataclass
+from functools import cached_property
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -20,7 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from selfd.errors import SelfdError
-from selfd.world.generate import SplitSpec, frame_steps, setup_scene
+from selfd.world.generate import SceneLook, SplitSpec, draw_look, frame_steps, setup_scene
 from selfd.world.presets import get_preset
 
 DONE = "videos.json"
@@ -35,16 +40,52 @@ class WebSpec:
     seed: int = 0
 
     @property
-    def scenes(self) -> int:
+    def split(self) -> SplitSpec:
+        return SplitSpec("web", "train", 1, self.image_size, self.seed)
+
+    @cached_property
+    def looks(self) -> list[SceneLook]:
+        """Every clip's draws, in order, until the driving reaches hours x seconds_per_hour."""
         if not (self.hours > 0 and self.seconds_per_hour > 0 and self.video_fps > 0):
             raise SelfdError(f"web video: hours, seconds_per_hour and video_fps must be > 0: {self}")
-        return max(1, int(np.ceil(self.hours * self.seconds_per_hour / get_preset("web").scene_seconds)))
+        looks, total = [], 0.0
+        while total < self.hours * self.seconds_per_hour - 1e-6:
+            looks.append(draw_look(self.split, len(looks)))
+            total += looks[-1].seconds
+        return looks
+
+    @property
+    def scenes(self) -> int:
+        return len(self.looks)
+
+
+def web_statistics(spec: WebSpec, fps: float | None = None) -> dict[str, float]:
+    """What the drawn web set holds (no rendering): clips, driving seconds, frames the video
+    adapter keeps at `fps` (default: the preset's 2 Hz, as prepare reads them), the share of clips at
+    night / dusk / in rain / cloudy / with left-hand traffic, and the camera rigs' spread."""
+    looks, hz = spec.looks, fps or get_preset("web").sample_hz
+    cams = [look.camera for look in looks]
+    share = lambda test: float(np.mean([test(look) for look in looks]))  # noqa: E731
+    video_s = [len(frame_steps(get_preset("web"), spec.video_fps, look.seconds)) / spec.video_fps
+               for look in looks]  # a clip's video time; the adapter keeps a frame each 1/hz of it
+    stats = {"clips": len(looks), "seconds": float(sum(video_s)),
+             "frames": int(sum(len(np.arange(0, s - 1e-9, 1 / hz)) for s in video_s))}
+    for time in ("day", "dusk", "night"):
+        stats[time] = share(lambda look: look.appearance.time_of_day == time)
+    for weather in ("clear", "cloudy", "rain"):
+        stats[weather] = share(lambda look: look.appearance.weather == weather)
+    stats["left_hand"] = share(lambda look: look.handedness == "left")
+    for name in ("fov_deg", "mount_height", "pitch_deg"):
+        values = np.array([getattr(c, name) for c in cams])
+        stats |= {f"{name}_min": float(values.min()), f"{name}_max": float(values.max()),
+                  f"{name}_std": float(values.std())}
+    return stats
 
 
 def _write_scene(args: tuple[WebSpec, int, str]) -> str:
     spec, scene, folder = args
-    view = setup_scene(SplitSpec("web", "train", 1, spec.image_size, spec.seed), scene)
-    steps = frame_steps(get_preset("web"), spec.video_fps)
+    view = setup_scene(spec.split, scene)
+    steps = frame_steps(get_preset("web"), spec.video_fps, view.look.seconds)
     name = f"web_{scene:05d}"
     writer = cv2.VideoWriter(str(Path(folder) / f"{name}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"),
                              spec.video_fps, spec.image_size)
