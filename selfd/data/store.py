@@ -2,16 +2,20 @@
 
 A store is written into a temporary sibling directory and renamed to its path only on a
 clean close, so a directory at `path` whose files match its manifest is complete. The
-digest covers content only (frames, labels, meta, agents), not layout or write time.
+temp dir's name holds the writer's pid and host: a writer removes the temp dirs of its target
+left by dead writers (SIGKILL) of its host. The digest covers content only (frames, labels,
+meta, agents), not layout, write time or `origin` (what the store was made from).
 """
 from __future__ import annotations
 
+import glob
 import hashlib
 import json
 import operator
 import os
 import secrets
 import shutil
+import socket
 import time
 from pathlib import Path
 
@@ -90,6 +94,32 @@ def _check_target(path: Path, overwrite: bool) -> None:
         raise SelfdError(f"{path}: a complete store already exists (pass overwrite=True to replace it)")
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # another user's process
+    return True
+
+
+def _temp_name(path: Path) -> Path:
+    return path.with_name(f"{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}-{socket.gethostname()}")
+
+
+def remove_stale_temps(path: Path) -> list[Path]:
+    """Remove the temp dirs of `path` whose writer (on this host) is gone; returns them."""
+    removed = []
+    for tmp in path.parent.glob(f"{glob.escape(path.name)}.tmp-*"):
+        pid, _, rest = tmp.name[len(path.name) + len(".tmp-"):].partition("-")
+        host = rest.partition("-")[2]
+        if pid.isdigit() and host in ("", socket.gethostname()) and not _alive(int(pid)) and tmp.is_dir():
+            shutil.rmtree(tmp, ignore_errors=True)
+            removed.append(tmp)
+    return removed
+
+
 def _install(tmp: Path, path: Path, overwrite: bool) -> None:
     _check_target(path, overwrite)
     old = None
@@ -111,23 +141,24 @@ class StoreWriter:
 
     def __init__(self, path, *, source: str, config: dict, image_size: tuple[int, int],
                  encoding: str = "raw", jpeg_quality: int = 90, shard_size: int = 4096,
-                 horizon: int = K, overwrite: bool = False):
+                 horizon: int = K, overwrite: bool = False, origin: dict | None = None):
         self.path = Path(path)
         if encoding not in SHARD_SUFFIX:
             raise SelfdError(f"{self.path}: unknown encoding {encoding!r} (raw or jpeg)")
         if shard_size < 1 or len(image_size) != 2 or min(image_size) < 1:
             raise SelfdError(f"{self.path}: bad image_size {image_size} or shard_size {shard_size}")
         try:
-            json.dumps(config)
+            json.dumps([config, origin])
         except TypeError as e:
             raise SelfdError(f"{self.path}: config is not JSON-serialisable ({e})") from e
-        self.source, self.config, self.encoding = source, config, encoding
+        self.source, self.config, self.encoding, self.origin = source, config, encoding, origin
         self.width, self.height = int(image_size[0]), int(image_size[1])
         self.jpeg_quality, self.shard_size = int(jpeg_quality), int(shard_size)
         self.horizon = int(horizon)
         self.overwrite = overwrite
         _check_target(self.path, overwrite)
-        self._tmp = self.path.with_name(f"{self.path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
+        remove_stale_temps(self.path)
+        self._tmp = _temp_name(self.path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._tmp.mkdir()
@@ -248,7 +279,7 @@ class StoreWriter:
         counts = {"samples": len(index), "labelled": int(index["labelled"].sum())}
         for c in COUNTED:
             counts[c] = {str(k): int(v) for k, v in sorted(index[c].value_counts().items())}
-        return {"format": FORMAT, "source": self.source, "config": self.config,
+        return {"format": FORMAT, "source": self.source, "origin": self.origin, "config": self.config,
                 "image_size": [self.width, self.height], "encoding": self.encoding,
                 "jpeg_quality": self.jpeg_quality if self.encoding == "jpeg" else None,
                 "horizon": self.horizon, "shards": self._shards, "agents": self._n_agents,
@@ -363,6 +394,7 @@ class Store:
         self.path = Path(path)
         self.manifest = m = _read_manifest(self.path)
         self.digest: str = m["digest"]
+        self.origin: dict | None = m.get("origin")  # None: written before origins were recorded
         self.encoding: str = m["encoding"]
         self.width, self.height = (int(v) for v in m["image_size"])
         self.horizon = int(m["horizon"])

@@ -110,9 +110,24 @@ def setting_notes(profile: str, data: str, runs: pd.DataFrame) -> list[str]:
     if data == "synthetic":
         notes.append("Data: the embedded synthetic world stands in for the real datasets "
                      "(its presets carry their names); these are not nuScenes/Argoverse/Waymo numbers.")
-    elif data != "real":
+    elif data == "real":
+        roots = real_roots(runs)
+        notes.append(f"Data: real datasets read from {roots or 'roots not recorded in these runs'}.")
+    else:
         notes.append(f"Data family {data}: not the paper's datasets.")
     return notes
+
+
+def real_roots(runs: pd.DataFrame) -> str:
+    """ "nuscenes=/data/ns, waymo=/data/wo": the dataset roots these runs set (data.roots.*, and
+    data.val_roots.* where it differs)."""
+    found = {}
+    for column in sorted(c for c in runs.columns if re.fullmatch(r"params\.data\.(val_)?roots\.\w+", c)):
+        name = column[len("params.data."):].removeprefix("roots.")
+        values = sorted({str(v) for v in runs[column].dropna()} - {"None", "null", ""})
+        if values and values != found.get(name.removeprefix("val_roots.")):
+            found[name] = values
+    return ", ".join(f"{name}={'|'.join(values)}" for name, values in found.items())
 
 
 def legend(layout: Layout) -> str:

@@ -37,13 +37,27 @@ def dataset_entry(cfg: dict, name: str) -> dict:
     return datasets[name]
 
 
+def root_key(cfg: dict, dataset: str, split: str) -> str:
+    """The config key that sets a dataset's root (data.roots.<name>, data.val_roots.<name>)."""
+    data, source = cfg["data"], dataset_entry(cfg, dataset).get("source")
+    name = next((n for n in (source, dataset) if n in (data.get("roots") or {})), None)
+    if name is None:
+        return f"data.datasets.{dataset}.root"
+    if split == "val" and data["roots"][name] and name in (data.get("val_roots") or {}):
+        return f"data.val_roots.{name}"
+    return f"data.roots.{name}"
+
+
 def prepare_node(cfg: dict, dataset: str, split: str) -> Node:
     """The prepare stage of one split: the dataset entry, its per-split options and the profile's size."""
     entry = dataset_entry(cfg, dataset)
     options = {k: v for k, v in entry.items() if k not in _NOT_PREPARE} | entry.get(split, {})
-    if "root" in options and not options["root"]:
-        raise SelfdError(f"dataset {dataset!r} (data={cfg['data']['family']}) has no root: "
-                         f"set it with data.roots.<name>=<path> (conf/data/{cfg['data']['family']}.yaml)")
+    family = cfg["data"]["family"]
+    if family == "real":  # prepare refuses anything but a real dataset's adapter (never the world)
+        options["kind"] = "adapter"
+    if ("root" in options or options.get("kind") == "adapter") and not options.get("root"):
+        raise SelfdError(f"dataset {dataset!r} (data={family}) has no root: set it with "
+                         f"{root_key(cfg, dataset, split)}=<path> (conf/data/{family}.yaml)")
     profile = cfg["profile"]
     samples = (profile.get("samples") or {}).get(split)
     config = {"split": split, "size": list(profile["image_size"]), "scale": profile["scale"],

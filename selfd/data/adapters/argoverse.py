@@ -43,9 +43,13 @@ UNKNOWN = ("unknown", "unknown")
 
 
 def _kind(log: Path) -> str | None:
+    """av2, av1, "no poses" (a log's camera folder without its poses), or None (not a log)."""
     if (log / "city_SE3_egovehicle.feather").is_file():
         return "av2"
-    return "av1" if (log / "poses").is_dir() else None
+    if (log / "poses").is_dir():
+        return "av1"
+    cameras = (log / "ring_front_center").is_dir() or (log / "sensors" / "cameras").is_dir()
+    return "no poses" if cameras else None
 
 
 def find_logs(root) -> list[Path]:
@@ -57,6 +61,10 @@ def find_logs(root) -> list[Path]:
     if not logs:
         raise SelfdError(f"{root}: no Argoverse log (no poses/ or city_SE3_egovehicle.feather) "
                          "within three folders")
+    unposed = [log for log in logs if _kind(log) == "no poses"]  # never silently left out
+    if unposed:
+        raise SelfdError(f"{unposed[0]}: Argoverse log without poses (no poses/ (Argoverse 1) or "
+                         "city_SE3_egovehicle.feather (Argoverse 2))")
     return sorted(logs)
 
 

@@ -13,6 +13,7 @@ episode into `Sample`s the same way for every dataset:
 """
 from __future__ import annotations
 
+import hashlib
 import os
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -252,3 +253,20 @@ def require_dir(root, what: str) -> Path:
     if not root.is_dir():
         raise SelfdError(f"{root}: not a directory (expected the {what} root)")
     return root
+
+
+def listing(root) -> tuple[int, str]:
+    """(count, sha256 of the sorted "relative/path<TAB>size" lines) of the files under root: what
+    a store records of the inputs it was read from (a dangling link counts with size -1)."""
+    root = require_dir(root, "dataset")
+    lines = []
+    for folder, _, files in os.walk(root, followlinks=True):
+        for name in files:
+            path = Path(folder, name)
+            try:
+                size = path.stat().st_size
+            except OSError:
+                size = -1
+            lines.append(f"{path.relative_to(root).as_posix()}\t{size}")
+    lines.sort()
+    return len(lines), hashlib.sha256("\n".join(lines).encode()).hexdigest()
