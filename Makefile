@@ -1,6 +1,6 @@
 PY ?= python
 
-.PHONY: install test test-all bench report preview clean
+.PHONY: install test test-all bench export report preview clean
 
 install:  ## torch/torchvision pinned to releases this machine has on disk
 	$(PY) -m pip install "torch==2.14.1" "torchvision==0.29.1"
@@ -15,7 +15,10 @@ test-all:  ## everything, including the slow end-to-end tests
 bench:  ## performance benchmarks -> reports/performance.md
 	$(PY) -m benchmarks
 
-report:  ## MLflow runs (sqlite:///mlflow.db) -> reports/<table>.md/.tex, reports/index.md
+export:  ## FINISHED laptop runs in mlflow.db -> reports/runs/laptop/<table>.jsonl (merged by run_id)
+	$(PY) -m selfd.report.export
+
+report:  ## reports/runs/**.jsonl + mlflow.db (if any) -> reports/<table>.md/.tex, reports/index.md (laptop)
 	$(PY) -m selfd.report
 
 preview:  ## contact sheet of every world preset -> reports/preview_<preset>.png

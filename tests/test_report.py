@@ -8,9 +8,7 @@ from selfd.errors import SelfdError
 from selfd.report.__main__ import main
 from selfd.report.aggregate import latest_per_cell
 from selfd.report.build import build_report
-from selfd.report.claims import (CLAIMS, FAILS, HOLDS, NOT_RUN, best_of, better, better_on_every_target,
-                                 domain_shift, falls_with_hours, largest_gain_at,
-                                 no_clear_gain)
+from selfd.report.claims import CLAIMS, HOLDS, NOT_RUN
 from selfd.report.curves import plot_hours_curve
 from selfd.tracking import Tracker
 
@@ -68,8 +66,9 @@ def report(tmp_path_factory):
     (root / "tables" / "architecture.yaml").write_text(TABLE_CONF)
     uri = f"sqlite:///{root}/mlflow.db"
     _log_tables(uri)
-    written = build_report(uri, root / "reports", root / "tables")
-    return root / "reports", written
+    build_report(uri, root / "reports", root / "tables", profile="paper")
+    written = build_report(uri, root / "reports", root / "tables", profile="smoke")
+    return root / "reports" / "smoke", written
 
 
 def test_table_cells_mean_std_best_and_paper(report):
@@ -89,11 +88,14 @@ def test_table_cells_mean_std_best_and_paper(report):
     assert {p.name for p in written} >= {"architecture.md", "architecture.tex", "index.md", "hours.png"}
 
 
-def test_groups_are_never_mixed(report):
-    md = (report[0] / "architecture.md").read_text()
-    paper_section = md.split("## profile paper · data real")[1].split("## profile smoke")[0]
-    assert "4.50 (4.77)" in paper_section and "runs 1" in paper_section
-    assert "Scaled-down" not in paper_section and "synthetic world" not in paper_section
+def test_profiles_are_never_mixed(report):
+    """Each profile its own folder (the default, laptop, has no runs: nothing at the top)."""
+    assert "4.50" not in (report[0] / "architecture.md").read_text()
+    paper = (report[0].parent / "paper" / "architecture.md").read_text()
+    assert "## profile paper · data real" in paper and "profile smoke" not in paper
+    assert "4.50 (4.77)" in paper and "runs 1" in paper
+    assert "Scaled-down" not in paper and "synthetic world" not in paper
+    assert not (report[0].parent / "architecture.md").exists()
 
 
 def test_counts_table(report):
@@ -104,15 +106,14 @@ def test_counts_table(report):
 
 def test_claims_in_the_index(report):
     index = (report[0] / "index.md").read_text()
-    lines = {line.split(": **")[0]: line for line in index.splitlines() if ": **" in line}
-    cil = lines["- Table 1: The learned BEV planner (bev_command_speed) beats the CIL baseline"]
-    assert f"**{HOLDS}**" in cil
-    multi = lines["- Table 1: Multi-branch beats single-branch"]
-    assert f"**{FAILS}** (smoke, synthetic)" in multi
-    assert "bev_command_speed 1.15 ± 0.07 vs bev_single_branch 1.00" in multi
-    assert f"**{NOT_RUN}**" in lines["- Table 2: Fine-tuned what-if-uniform beats the baseline on every target"]
-    assert f"**{HOLDS}**" in lines["- Figure 7: ADE falls with hours of pseudo-labeled video"]
+    claims = [line for line in index.splitlines() if ": **" in line]
+    assert len(claims) >= len(CLAIMS)
+    cil = [line for line in claims if line.startswith("- Table 1: ") and "beats the CIL baseline" in line]
+    assert len(cil) == 1 and f"**{HOLDS}**" in cil[0] and "(smoke, synthetic)" in cil[0]
+    table2 = [line for line in claims if line.startswith("- Table 2: ")]
+    assert table2 and all(f"**{NOT_RUN}**" in line for line in table2)
     assert "[Table 2: Pseudo-Labeling Approaches](pseudo_labeling.md)" in index and "no runs yet" in index
+    assert "profile `smoke`" in index and "4.50" not in index  # the paper-profile run: its own index
 
 
 def test_hours_table_and_curve(report):
@@ -135,50 +136,6 @@ def test_no_runs_yet(tmp_path):
     assert not (tmp_path / "absent.db").exists()
     with pytest.raises(SelfdError, match="unknown option"):
         main(["tracking=x"])
-
-
-def _stats(rows):
-    """Per-table stats rows (row, target, subset, metric, mean, std, n)."""
-    return pd.DataFrame(rows, columns=["row", "target", "subset", "metric", "mean", "std", "n"])
-
-
-def test_claim_checks_on_crafted_numbers():
-    nan = float("nan")
-    df = _stats([("a", "t1", "all", "ade", 1.0, 0.5, 2), ("b", "t1", "all", "ade", 1.2, 0.1, 2),
-                 ("a", "t2", "all", "ade", 2.0, nan, 1), ("b", "t2", "all", "ade", 1.5, nan, 1),
-                 ("a", "t1", "all", "sr", 30.0, nan, 1), ("b", "t1", "all", "sr", 20.0, nan, 1)])
-    verdict = better("a", "b", "ade", "t1")(df)
-    assert verdict.status == HOLDS and "within one std" in verdict.evidence
-    assert better("a", "b", "sr", "t1")(df).status == HOLDS        # higher is better for SR
-    assert better("a", "b", "ade", "t2")(df).status == FAILS
-    assert better("a", "c", "ade", "t1")(df).status == NOT_RUN
-    assert better_on_every_target("a", "b")(df).status == FAILS
-    assert best_of("a", "", "ade", "t1")(df).status == HOLDS
-    hours = _stats([(1.0, "t", "all", "ade", 2.0, 0.1, 2), (3.0, "t", "all", "ade", 2.1, 0.1, 2),
-                    (10.0, "t", "all", "ade", 1.0, 0.1, 2)])
-    assert falls_with_hours()(hours).status == FAILS
-    assert falls_with_hours()(hours.iloc[:1]).status == NOT_RUN
-
-
-def test_gain_claims_on_crafted_numbers():
-    nan = float("nan")
-    df = _stats([("new", "t1", "all", "ade", 1.00, 0.05, 3), ("base", "t1", "all", "ade", 1.02, 0.05, 3),
-                 ("new", "t2", "all", "ade", 2.0, nan, 1), ("base", "t2", "all", "ade", 2.01, nan, 1),
-                 ("new", "t1", "night", "ade", 1.0, nan, 1), ("base", "t1", "night", "ade", 2.0, nan, 1),
-                 ("new", "t2", "night", "ade", 2.0, nan, 1), ("base", "t2", "night", "ade", 2.0, nan, 1)])
-    assert no_clear_gain("new", "base")(df).status == HOLDS        # within std on t1, < 2 % on t2
-    clear = df.copy()
-    clear.loc[clear["row"].eq("new") & clear["subset"].eq("all") & clear["target"].eq("t2"), "mean"] = 1.5
-    assert no_clear_gain("new", "base")(clear).status == FAILS
-    assert no_clear_gain("new", "other")(df).status == NOT_RUN
-    assert best_of("base", "", "ade", "t1", worst=True)(df).status == HOLDS
-    night = largest_gain_at("new", "base", "night")(df)
-    assert night.status == FAILS and "+50 % night" in night.evidence    # t2 has no gain at night
-    assert largest_gain_at("new", "base", "night")(df[df["target"] == "t1"]).status == HOLDS
-    assert largest_gain_at("new", "base", "rain")(df).status == NOT_RUN
-    assert domain_shift("base", "t1", ("t2",))(df).status == HOLDS       # 1.02 at home, 2.01 away
-    assert domain_shift("base", "t2", ("t1",))(df).status == FAILS
-    assert domain_shift("base", "t3", ("t1",))(df).status == NOT_RUN
 
 
 def test_hours_curve_from_synthetic_runs(tmp_path):

@@ -6,18 +6,36 @@ import math
 import pandas as pd
 
 from selfd.report.layouts import METRIC_LABELS, Layout
+from selfd.tracking.reader import SEED_PARAM, config_digest
 
 GROUP = ["profile", "data"]      # never averaged together: each gets its own table
 LONG_COLUMNS = GROUP + ["row", "seed", "run_id", "target", "subset", "metric", "value"]
 STAT_COLUMNS = GROUP + ["row", "target", "subset", "metric", "mean", "std", "n"]
 
+DIGEST = "config_digest"
+ROW = ["tags.profile", "tags.data", "tags.row"]
+CELL = ROW + [DIGEST, "tags.seed"]  # what one report cell-value is
+REPORT_ROW = "report_row"           # the row a run is shown in: its row, or a labelled variant
+MAX_DIFF = 3                        # params named in a variant's label
 
-CELL = ["tags.profile", "tags.data", "tags.row", "tags.seed"]  # what one report cell-value is
+
+def params_of(run: pd.Series) -> dict[str, str]:
+    return {c[len("params."):]: v for c, v in run.items() if c.startswith("params.") and pd.notna(v)}
+
+
+def with_digest(runs: pd.DataFrame) -> pd.DataFrame:
+    """The run table with a config_digest for every run (computed from its params where absent)."""
+    if runs.empty or (DIGEST in runs and runs[DIGEST].notna().all()):
+        return runs
+    known = runs[DIGEST] if DIGEST in runs else pd.Series(None, index=runs.index, dtype=object)
+    computed = [config_digest(params_of(r)) for _, r in runs.iterrows()]
+    return runs.assign(**{DIGEST: known.where(known.notna(), pd.Series(computed, index=runs.index))})
 
 
 def latest_per_cell(runs: pd.DataFrame) -> pd.DataFrame:
-    """One run per (profile, data, row, seed), the latest: a cell logged again (a rerun after
-    the config's documentation or defaults changed gives it a new cell_key) counts once."""
+    """One run per (profile, data, row, config digest, seed), the latest: a cell logged again
+    (a rerun of the same config) counts once; another config is another cell (a variant)."""
+    runs = with_digest(runs)
     if runs.empty or not set(CELL) <= set(runs.columns):
         return runs
     keyed = runs[CELL].notna().all(axis=1)
@@ -36,7 +54,56 @@ def _row_key(run: pd.Series, layout: Layout, target: str):
         return target
     if layout.row_field == "hours":
         return float(_tag(run, "hours", "nan"))
-    return _tag(run, "row", run.get("run_name"))
+    shown = run.get(REPORT_ROW)
+    return shown if isinstance(shown, str) else _tag(run, "row", run.get("run_name"))
+
+
+def _main_digest(rows: pd.DataFrame) -> str:
+    """The row's config: the digest with the most runs (seeds), the latest on a tie."""
+    by = rows.groupby(DIGEST).agg(runs=("run_id", "size"), last=("start_time", "max"))
+    return by.sort_values(["runs", "last"], kind="stable").index[-1]
+
+
+def config_diff(variant: dict, main: dict) -> str:
+    """"train.lr=0.0003": the params where a variant's config differs from its row's."""
+    keys = sorted(k for k in variant.keys() | main.keys() if k != SEED_PARAM and variant.get(k) != main.get(k))
+    text = ", ".join(f"{k}={variant.get(k, '(unset)')}" for k in keys[:MAX_DIFF])
+    more = f" and {len(keys) - MAX_DIFF} more" if len(keys) > MAX_DIFF else ""
+    return (text + more) or "another config"
+
+
+def _variants_of(rows: pd.DataFrame) -> tuple[dict[str, str], int]:
+    """{digest: diff text} of a row's other configs, and how many runs the row itself has."""
+    main = _main_digest(rows)
+    latest = rows.sort_values("start_time", kind="stable").drop_duplicates(DIGEST, keep="last").set_index(DIGEST)
+    base = params_of(latest.loc[main])
+    variants = {d: config_diff(params_of(r), base) for d, r in latest.iterrows() if d != main}
+    return variants, int((rows[DIGEST] == main).sum())
+
+
+def resolve_variants(runs: pd.DataFrame, layout: Layout) -> tuple[pd.DataFrame, list[str]]:
+    """The latest run per cell, each with the row it is shown in (REPORT_ROW): runs whose config
+    differs from their row's (see _main_digest) are never averaged into it. They become a row
+    "<row> (<diff>)" of their own, or, where rows are not named rows (hours, datasets), are left
+    out. Returns the runs and one note per variant."""
+    runs = latest_per_cell(runs).reset_index(drop=True)
+    if runs.empty or not set(ROW) <= set(runs.columns):
+        return runs, []
+    runs = runs.assign(**{REPORT_ROW: runs["tags.row"]})
+    notes, dropped = [], []
+    for (_, _, row), rows in runs[runs[ROW].notna().all(axis=1)].groupby(ROW, sort=True):
+        variants, n_main = _variants_of(rows)
+        for digest, diff in variants.items():
+            picked = rows.index[rows[DIGEST] == digest]
+            label, n = f"{row} ({diff})", len(picked)
+            if layout.row_field == "row":
+                runs.loc[picked, REPORT_ROW] = label
+                notes.append(f"Variant {label}: {n} run(s) whose config differs from the {n_main} of "
+                             f"row {row} ({diff}); shown as its own row, never averaged into {row}.")
+            else:
+                dropped.extend(picked)
+                notes.append(f"Left out: {n} run(s) of {row} with another config than the row's ({diff}).")
+    return runs.drop(index=dropped), notes
 
 
 def runs_to_long(runs: pd.DataFrame, layout: Layout) -> pd.DataFrame:
@@ -79,6 +146,7 @@ def groups(runs: pd.DataFrame) -> list[tuple[str, str]]:
     return sorted(pairs)
 
 
-def group_runs(runs: pd.DataFrame, profile: str, data: str) -> pd.DataFrame:
+def group_runs(runs: pd.DataFrame, profile: str, data: str, layout: Layout) -> tuple[pd.DataFrame, list[str]]:
+    """One group's runs as resolve_variants gives them, with its variant notes."""
     mask = [(_tag(r, "profile"), _tag(r, "data")) == (profile, data) for _, r in runs.iterrows()]
-    return latest_per_cell(runs[mask]) if len(runs) else runs
+    return resolve_variants(runs[mask] if len(runs) else runs, layout)

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 import pandas as pd
 
 from selfd.report import paper as paper_tables
-from selfd.report.aggregate import group_runs, groups, runs_to_long, summarize
+from selfd.report.aggregate import REPORT_ROW, group_runs, groups, runs_to_long, summarize
 from selfd.report.grid import build_grid, choose_columns
 from selfd.report.layouts import Layout
 from selfd.report.render import LATEX, MARKDOWN, grid_frame, header_line, legend, setting_notes, tex_escape
@@ -21,6 +21,8 @@ class TableReport:
     latex: str
     runs: int = 0
     stats: dict = field(default_factory=dict)   # (profile, data) -> summarize() frame
+    group_runs: dict = field(default_factory=dict)  # (profile, data) -> the runs behind stats
+                                                    # (column report_row: the row shown)
 
 
 def _axes(layout: Layout, paper: dict, conf: dict, stats: pd.DataFrame):
@@ -33,6 +35,16 @@ def _axes(layout: Layout, paper: dict, conf: dict, stats: pd.DataFrame):
     return cells, paper_tables.paper_flags(layout, paper), rows, columns
 
 
+def _with_variants(rows: list, runs: pd.DataFrame) -> list:
+    """`rows` with each variant row right after the row it varies."""
+    if REPORT_ROW not in runs:
+        return rows
+    shown = runs[[REPORT_ROW, "tags.row"]].dropna().drop_duplicates()
+    variants = shown[shown[REPORT_ROW] != shown["tags.row"]].sort_values(REPORT_ROW)
+    ordered = list(dict.fromkeys(rows + sorted(set(variants["tags.row"]) - set(rows))))
+    return [r for base in ordered for r in [base, *variants[variants["tags.row"] == base][REPORT_ROW]]]
+
+
 def _markdown(frame: pd.DataFrame) -> str:
     return frame.to_markdown(disable_numparse=True)  # keep our "1.50", tabulate would print 1.5
 
@@ -42,20 +54,22 @@ def _latex(frame: pd.DataFrame, caption: str, label: str) -> str:
                                             position="ht")
 
 
-def _group_section(layout: Layout, paper: dict, conf: dict, runs: pd.DataFrame, profile: str, data: str):
+def _group_section(layout: Layout, paper: dict, conf: dict, runs: pd.DataFrame, profile: str, data: str,
+                   variants: list[str]):
     """Markdown section, LaTeX table and stats of one (profile, data) group."""
     stats = summarize(runs_to_long(runs, layout)).drop(columns=["profile", "data"])
     cells, flags, rows, columns = _axes(layout, paper, conf, stats)
-    grid = build_grid(layout, stats, cells, rows, columns)
+    grid = build_grid(layout, stats, cells, _with_variants(rows, runs), columns)
     header = header_line(profile, data, runs)
     notes = setting_notes(profile, data, runs)
     md = [f"## profile {profile} · data {data}", "", f"**{header}**", ""]
-    for note in notes:
+    for note in notes + variants:
         md += [f"> **Note.** {note}", ""]
     md += [legend(layout), "", _markdown(grid_frame(grid, layout, flags, MARKDOWN)), ""]
     title = paper_tables.paper_title(layout, paper)
     caption = f"{layout.label}: {title}, ours (paper). {header}. " + " ".join(notes)
-    tex = _latex(grid_frame(grid, layout, flags, LATEX), caption, f"tab:{layout.name}-{profile}-{data}")
+    tex = "".join(f"% {tex_escape(v)}\n" for v in variants)
+    tex += _latex(grid_frame(grid, layout, flags, LATEX), caption, f"tab:{layout.name}-{profile}-{data}")
     return "\n".join(md), tex, stats
 
 
@@ -95,11 +109,12 @@ def table_report(layout: Layout, paper: dict, conf: dict, runs: pd.DataFrame,
         head += [f"![{title}]({figure})", ""]
     sections, tables = [], []
     for profile, data in groups(runs):
-        chosen = group_runs(runs, profile, data)
-        md, tex, stats = _group_section(layout, paper, conf, chosen, profile, data)
+        chosen, variants = group_runs(runs, profile, data, layout)
+        md, tex, stats = _group_section(layout, paper, conf, chosen, profile, data, variants)
         sections.append(md)
         tables.append(tex)
         report.stats[(profile, data)] = stats
+        report.group_runs[(profile, data)] = chosen
         report.runs += len(chosen)
     report.markdown = "\n".join(head + sections)
     report.latex += "\n".join(tables)

@@ -1,0 +1,99 @@
+"""Run exports: each FINISHED child run of a table as one JSON line of
+reports/runs/<profile>/<table>.jsonl (a record, selfd/tracking/reader.py), committed beside the
+reports so that `make report` rebuilds the tables without the mlflow.db they came from.
+
+Exporting again merges by run_id (the database's copy wins, runs only in the file stay) and
+writes lines in start order, so a rerun changes nothing and new runs add lines at the end.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from selfd.atomic import atomic_write
+from selfd.errors import SelfdError
+from selfd.tracking.reader import run_records, table_names
+
+RUNS_DIR = "reports/runs"
+_FIELDS = {"run_id": str, "tags": dict, "params": dict, "metrics": dict}
+
+
+def export_path(root: str | Path, profile: str, table: str) -> Path:
+    return Path(root) / profile / f"{table}.jsonl"
+
+
+def _order(record: dict):
+    return record.get("start_time") or 0, record["run_id"]
+
+
+def _line(record: dict) -> str:
+    """One record as stable JSON (JSON has no NaN: a subset without samples is left out)."""
+    metrics = {k: v for k, v in record["metrics"].items() if math.isfinite(v)}
+    return json.dumps(record | {"metrics": metrics}, sort_keys=True, allow_nan=False)
+
+
+def _parse(path: Path, number: int, text: str) -> dict:
+    try:
+        record = json.loads(text)
+    except ValueError as exc:
+        raise SelfdError(f"{path}:{number}: not a JSON run record: {exc}") from None
+    bad = [k for k, kind in _FIELDS.items() if not isinstance(record, dict) or not isinstance(record.get(k), kind)]
+    if bad:
+        raise SelfdError(f"{path}:{number}: run record without {', '.join(bad)}")
+    return record
+
+
+def read_export(path: str | Path) -> list[dict]:
+    """The records of one export file (blank lines skipped)."""
+    path = Path(path)
+    try:
+        lines = path.read_text().splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SelfdError(f"{path}: cannot read run export: {exc}") from None
+    return [_parse(path, n, text) for n, text in enumerate(lines, 1) if text.strip()]
+
+
+def read_exports(root: str | Path, table: str) -> list[dict]:
+    """The records of `table` in every profile's export under `root` (none when it is absent)."""
+    return [r for path in sorted(Path(root).glob(f"*/{table}.jsonl")) for r in read_export(path)]
+
+
+def merge(old: list[dict], new: list[dict]) -> list[dict]:
+    """Records by run_id, a `new` one replacing an `old` one, in start order."""
+    merged = {r["run_id"]: r for r in old} | {r["run_id"]: r for r in new}
+    return sorted(merged.values(), key=_order)
+
+
+def write_export(path: Path, records: list[dict]) -> bool:
+    """Write atomically; False (and the file untouched) when the content is already there."""
+    text = "".join(_line(r) + "\n" for r in records)
+    if path.is_file() and path.read_text() == text:
+        return False
+    with atomic_write(path) as f:
+        f.write(text)
+    return True
+
+
+def check_folder(root: Path, option: str = "out") -> None:
+    """A one-line error, before anything is written, when `root` or a folder above it is a file."""
+    for folder in (root, *root.parents):
+        if folder.exists() and not folder.is_dir():
+            raise SelfdError(f"{option}={root}: {folder} is a file, expected a folder")
+
+
+def export_runs(uri: str, root: str | Path, profile: str, tables: list[str] | None = None) -> list[tuple[Path, int]]:
+    """Export the FINISHED runs of `profile` of each table (default: every selfd/ experiment at
+    `uri`) to <root>/<profile>/<table>.jsonl; returns (path, runs in the file) per file written."""
+    root = Path(root)
+    check_folder(root)
+    written = []
+    for table in tables or table_names(uri):
+        runs = [r for r in run_records(uri, table) if r["tags"].get("profile") == profile]
+        if not runs:
+            continue
+        path = export_path(root, profile, table)
+        records = merge(read_export(path) if path.is_file() else [], runs)
+        if write_export(path, records):
+            written.append((path, len(records)))
+    return written

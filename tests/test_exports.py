@@ -1,0 +1,161 @@
+"""Run exports and a report that never loses a committed table: exports round trip and merge,
+the report rebuilds from them without the database, other profiles go to their own folder,
+a changed config is its own variant row, and bad output paths fail in one line."""
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+
+from selfd.cli import run
+from selfd.errors import SelfdError
+from selfd.report import __main__ as report_cli
+from selfd.report import export as export_cli
+from selfd.report.build import build_report
+from selfd.report.layouts import BY_NAME
+from selfd.tracking import Tracker, load_runs
+from selfd.tracking.export import export_runs, read_export
+
+TABLES = """name: architecture
+rows: {cil_baseline: [], bev_command_speed: []}
+columns: [{target: nuscenes_singapore, subset: all}]
+metrics: [ade]
+"""
+SCENES = {"nuscenes_singapore": {"all": {"scene-0": {"ade": 1.0, "fde": 2.0, "coll": 0.0, "n": 8}}}}
+LAYOUTS = [BY_NAME["architecture"], BY_NAME["pseudo_labeling"]]
+# (table, row, seed, profile, lr, ADE): the lr=3e-4 run is a variant of bev_command_speed
+RUNS = [("architecture", "bev_command_speed", 0, "laptop", "0.001", 1.0),
+        ("architecture", "bev_command_speed", 1, "laptop", "0.001", 1.2),
+        ("architecture", "cil_baseline", 0, "laptop", "0.001", 2.0),
+        ("architecture", "bev_command_speed", 0, "laptop", "0.0003", 3.0),
+        ("architecture", "bev_command_speed", 0, "smoke", "0.001", 7.0),
+        ("pseudo_labeling", "bev_planner", 0, "smoke", "0.001", 5.0)]
+
+
+def _log_runs(uri, tmp):
+    scenes = tmp / "scenes.json"
+    scenes.write_text(json.dumps(SCENES))
+    for table in dict.fromkeys(r[0] for r in RUNS):
+        tracker = Tracker(uri, f"selfd/{table}")
+        parent = tracker.start_sweep("sweep")
+        for _, row, seed, profile, lr, ade in (r for r in RUNS if r[0] == table):
+            params = {"seed": seed, "train": {"lr": lr}, "profile": {"name": profile}}
+            tags = {"table": table, "row": row, "seed": seed, "profile": profile, "data": "synthetic",
+                    "cell_key": f"{row}-{seed}-{profile}-{lr}"}
+            with tracker.cell(parent, f"{row}/seed{seed}", params, tags) as cell:
+                cell.log_metrics({"nuscenes_singapore/all/ade": ade, "nuscenes_singapore/night/ade": None})
+                if seed == 1:
+                    cell.log_artifact(scenes)
+        tracker.end_sweep(parent)
+
+
+@pytest.fixture(scope="module")
+def db(tmp_path_factory):
+    root = tmp_path_factory.mktemp("exports")
+    (root / "tables").mkdir()
+    (root / "tables" / "architecture.yaml").write_text(TABLES)
+    uri = f"sqlite:///{root}/mlflow.db"
+    _log_runs(uri, root)
+    return uri, root
+
+
+def test_run_table_has_digest_and_scenes(db):
+    runs = load_runs(db[0], "architecture")
+    assert len(runs) == 5 and runs["end_time"].ge(runs["start_time"]).all()
+    assert runs.loc[runs["tags.seed"] == "1", "scenes"].tolist() == [SCENES]
+    assert runs.loc[runs["tags.seed"] == "0", "scenes"].isna().all()
+    laptop = runs[runs["tags.profile"] == "laptop"]
+    digests = dict(zip(laptop["params.train.lr"] + "/" + laptop["tags.row"], laptop["config_digest"]))
+    assert len(set(laptop["config_digest"])) == 2  # the seed is not part of the config, the lr is
+    assert digests["0.001/cil_baseline"] == digests["0.001/bev_command_speed"] != digests["0.0003/bev_command_speed"]
+
+
+def test_export_is_idempotent_and_merges(db, tmp_path):
+    uri, out = db[0], tmp_path / "runs"
+    written = export_runs(uri, out, "laptop")
+    assert [(p.relative_to(out).as_posix(), n) for p, n in written] == [("laptop/architecture.jsonl", 4)]
+    path = out / "laptop" / "architecture.jsonl"
+    records = read_export(path)
+    assert [r["start_time"] for r in records] == sorted(r["start_time"] for r in records)
+    assert {r["tags"]["profile"] for r in records} == {"laptop"}  # smoke only when asked
+    assert all("nuscenes_singapore/night/ade" not in r["metrics"] and len(r["config_digest"]) == 12
+               for r in records)
+    first = path.read_bytes()
+    assert export_runs(uri, out, "laptop") == [] and path.read_bytes() == first  # a rerun changes nothing
+    shared = dict(records[0], run_id="from-elsewhere", start_time=records[-1]["start_time"] + 1)
+    path.write_text(first.decode() + json.dumps(shared) + "\n")
+    export_runs(uri, out, "laptop")
+    assert [r["run_id"] for r in read_export(path)][-1] == "from-elsewhere"  # a run only in the file stays
+    assert [p.parent.name for p, _ in export_runs(uri, out, "smoke")] == ["smoke", "smoke"]
+
+
+def test_report_from_exports_without_the_database(db, tmp_path):
+    export_runs(db[0], tmp_path / "reports" / "runs", "laptop")
+    absent = f"sqlite:///{tmp_path}/absent.db"
+    build_report(absent, tmp_path / "reports", db[1] / "tables", layouts=LAYOUTS, claims=[])
+    md = (tmp_path / "reports" / "architecture.md").read_text()
+    assert "| bev_command_speed " in md and "1.10 ± 0.14" in md and "runs 4" in md
+    assert not (tmp_path / "absent.db").exists()
+    assert "No runs yet" in (tmp_path / "reports" / "pseudo_labeling.md").read_text()  # no file before
+
+
+def test_variant_is_its_own_row_never_averaged(db, tmp_path):
+    build_report(db[0], tmp_path, db[1] / "tables", layouts=LAYOUTS, claims=[])
+    md = (tmp_path / "architecture.md").read_text()
+    rows = [line.split("|")[1].strip() for line in md.splitlines() if line.startswith("| ")][1:]
+    ours = [r for r in rows if r.startswith(("cil", "bev_command_speed"))]
+    assert ours == ["cil_baseline", "bev_command_speed", "bev_command_speed (train.lr=0.0003)"]
+    assert "1.10 ± 0.14" in md and "3.00 (" in md     # 1.0 and 1.2 only; the lr=3e-4 run alone
+    assert "Variant bev_command_speed (train.lr=0.0003): 1 run(s)" in md
+    assert "7.00" not in md                                    # the smoke run: another profile
+
+
+def test_other_profiles_never_overwrite_the_committed_report(db, tmp_path):
+    """A committed laptop pseudo_labeling table and a database with only smoke runs of it."""
+    uri, tables, out = db[0], db[1] / "tables", tmp_path / "reports"
+    committed = {"pseudo_labeling.md": "laptop table\n", "pseudo_labeling.tex": "% laptop\n",
+                 "whatif.png": "png", "index.md": "- [Table 2: Pseudo]( laptop line\n- Table 2: claim **holds**\n"}
+    for name, text in committed.items():
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
+        (out / name).write_text(text)
+    assert build_report(uri, out, tables, layouts=LAYOUTS[1:], claims=[]) == []
+    assert {p.name: p.read_text() for p in out.iterdir()} == committed  # byte-identical, nothing new
+    build_report(uri, out, tables, layouts=LAYOUTS, claims=[])    # Table 1 has laptop runs
+    assert all((out / n).read_text() == t for n, t in committed.items() if n != "index.md")
+    index = (out / "index.md").read_text()
+    assert "- [Table 2: Pseudo]( laptop line" in index and "- Table 2: claim **holds**" in index
+    assert "Kept from an earlier build" in index and "(architecture.md)" in index
+    build_report(uri, out, tables, layouts=LAYOUTS, claims=[], profile="smoke")
+    assert "7.00" in (out / "smoke" / "architecture.md").read_text()
+    assert "5.00" in (out / "smoke" / "pseudo_labeling.md").read_text()
+    assert (out / "pseudo_labeling.md").read_text() == "laptop table\n"
+
+
+def test_stale_figure_removed_only_with_its_table(db, tmp_path):
+    for folder in (tmp_path, tmp_path / "smoke"):
+        folder.mkdir(exist_ok=True)
+        (folder / "whatif.png").write_text("old")
+    build_report(db[0], tmp_path, db[1] / "tables", layouts=LAYOUTS, claims=[])
+    assert (tmp_path / "whatif.png").exists()          # no laptop runs of Table 2: not regenerated
+    build_report(db[0], tmp_path, db[1] / "tables", layouts=LAYOUTS, claims=[], profile="smoke")
+    assert not (tmp_path / "smoke" / "whatif.png").exists()  # regenerated from runs without a figure
+
+
+@pytest.mark.parametrize("cli", [report_cli.main, export_cli.main])
+def test_out_is_a_file_gives_one_line(cli, tmp_path, monkeypatch, capsys):
+    (tmp_path / "file").write_text("x")
+    monkeypatch.setattr(sys, "argv", ["x", f"out={tmp_path}/file", f"tracking_uri=sqlite:///{tmp_path}/a.db"])
+    with pytest.raises(SystemExit) as exit_:
+        run(cli)
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and err.count("\n") == 1 and err.startswith("error: out=") and "is a file" in err
+    assert not (tmp_path / "a.db").exists()
+
+
+def test_bad_export_line_names_file_and_line(tmp_path):
+    path = tmp_path / "laptop" / "architecture.jsonl"
+    path.parent.mkdir()
+    path.write_text('{"run_id": "a", "tags": {}, "params": {}, "metrics": {}}\n{"run_id": 3}\n')
+    with pytest.raises(SelfdError, match=r"architecture.jsonl:2: run record without run_id, tags"):
+        read_export(path)
