@@ -2,12 +2,20 @@
 
 A node is computed in cache/<stage>/.tmp-<key>/ (a fixed name, so a resumable stage continues
 a died attempt) while holding an exclusive fcntl lock on cache/<stage>/<key>.lock, so two
-workers never compute one key. It is finished by writing manifest.json last and renaming the
-directory into place: an entry is complete iff its manifest exists, and anything else is
-recomputed, never read. Every start, hit and computation is appended to cache/stage_log.jsonl.
+workers never compute one key. It is finished by writing manifest.json last (with the result's
+digest and the runtime it ran with) and renaming the directory into place: an entry is
+complete iff its manifest exists, and anything else is recomputed, never read. Every start,
+hit and computation is appended to cache/stage_log.jsonl.
+
+Temp dirs: a failed attempt removes its own, unless the stage is resumable and the attempt
+left something to resume from (train's last.pt). A temp dir records its owner (pid, host) in
+.owner.json; one whose key's lock is free has a dead owner and is swept when its stage next
+computes something (kept when it holds resume state, which `selfd-cache gc` removes once no
+table references the key).
 """
 from __future__ import annotations
 
+import dataclasses
 import fcntl
 import json
 import os
@@ -18,33 +26,77 @@ from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
 
-from selfd.errors import SelfdError
-from selfd.stages.registry import Node, StageContext, get_stage
+import torch
 
-MANIFEST = "manifest.json"
+from selfd.errors import SelfdError
+from selfd.stages.registry import MANIFEST, Node, Stage, StageContext, get_stage
+
 LOG = "stage_log.jsonl"
+OWNER = ".owner.json"  # in a temp dir: the process computing it
+TMP = ".tmp-"
 
 
 @contextmanager
-def _locked(path: Path):
+def _locked(path: Path, wait: bool = True):
+    """Hold the exclusive lock on `path`; yields False at once (no wait) when another holds it."""
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "a") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)  # blocks while another worker computes this key
         try:
-            yield
+            fcntl.flock(f, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))  # waits while another computes
+            held = True
+        except BlockingIOError:
+            held = False
+        try:
+            yield held
         finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
+            if held:
+                fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def _write_manifest(folder: Path, node: Node, wall_s: float) -> None:
-    manifest = {"stage": node.stage, "key": node.key, "version": get_stage(node.stage).version,
-                "label": node.label, "config": node.config, "inputs": node.inputs,
-                "wall_s": round(wall_s, 3), "host": socket.gethostname(), "pid": os.getpid(),
-                "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
-    with open(folder / MANIFEST, "w") as f:
-        json.dump(manifest, f, indent=2, sort_keys=True)
+def lock_path(entry: Path) -> Path:
+    """The lock of an entry or of its temp dir: cache/<stage>/<key>.lock."""
+    return entry.with_name(f"{entry.name.removeprefix(TMP)}.lock")
+
+
+def holds_work(tmp: Path) -> bool:
+    """Whether a temp dir holds what an attempt wrote (e.g. last.pt), not just its owner record."""
+    return tmp.is_dir() and any(p.name != OWNER for p in tmp.iterdir())
+
+
+def _write_json(path: Path, data: dict) -> None:
+    with open(path, "w") as f:
+        json.dump(data, f, indent=2, sort_keys=True)
         f.flush()
         os.fsync(f.fileno())
+
+
+def _runtime(ctx: StageContext) -> dict:
+    """How the entry was computed, with the torch threads it used (CPU sums depend on them)."""
+    return dataclasses.asdict(ctx) | {"threads": ctx.threads or torch.get_num_threads()}
+
+
+@contextmanager
+def _threads(n: int | None):
+    before = torch.get_num_threads()
+    torch.set_num_threads(n or before)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def _write_manifest(folder: Path, node: Node, stage: Stage, ctx: StageContext, wall_s: float) -> None:
+    _write_json(folder / MANIFEST, {
+        "stage": node.stage, "key": node.key, "version": stage.version, "label": node.label,
+        "config": node.config, "inputs": node.inputs, "digest": stage.digest(folder),
+        "runtime": _runtime(ctx), "wall_s": round(wall_s, 3), "host": socket.gethostname(),
+        "pid": os.getpid(), "created": datetime.now(timezone.utc).isoformat(timespec="seconds")})
+
+
+def recorded_runtime(manifest: dict) -> StageContext:
+    """The StageContext an entry was computed with (its fields this code still knows)."""
+    known = {f.name for f in dataclasses.fields(StageContext)}
+    return StageContext(**{k: v for k, v in manifest.get("runtime", {}).items() if k in known})
 
 
 class Cache:
@@ -93,32 +145,69 @@ class Cache:
         self.log(node, "hit")
         return True
 
-    def _input(self, node: Node, ref: str) -> Path:
-        if not self.complete(ref):
-            raise SelfdError(f"{self.root}: input {ref} of {node.label or node.ref} is not computed")
-        return self.path(ref)
+    def inputs(self, node: Node) -> dict[str, Path]:
+        """The output dirs of a node's inputs, each of which must be complete."""
+        missing = [ref for ref in node.inputs.values() if not self.complete(ref)]
+        if missing:
+            raise SelfdError(f"{self.root}: input {missing[0]} of {node.label or node.ref} is not computed")
+        return {name: self.path(ref) for name, ref in node.inputs.items()}
+
+    def temp_dirs(self, stage: str) -> list[Path]:
+        return sorted(p for p in (self.root / stage).glob(f"{TMP}*") if p.is_dir())
+
+    def remove(self, path: Path, keep_resume: bool = False, dry_run: bool = False) -> str:
+        """Remove an entry or temp dir: "removed" (or would be, dry_run); "busy" when a live worker
+        holds its key's lock; "resume" when keep_resume and it is a resumable stage's temp dir
+        holding resume state."""
+        with _locked(lock_path(path), wait=False) as free:
+            if not free:
+                return "busy"
+            if keep_resume and get_stage(path.parent.name).resumable and holds_work(path):
+                return "resume"
+            if not dry_run:
+                shutil.rmtree(path, ignore_errors=True)
+            return "removed"
 
     def _compute(self, node: Node, ctx: StageContext) -> None:
         stage = get_stage(node.stage)
-        inputs = {name: self._input(node, ref) for name, ref in node.inputs.items()}
+        inputs = self.inputs(node)
         final = self.path(node.ref)
-        tmp = final.with_name(f".tmp-{node.key}")
+        tmp = final.with_name(f"{TMP}{node.key}")
+        for other in self.temp_dirs(node.stage):  # what died attempts at other keys left
+            if other != tmp:
+                self.remove(other, keep_resume=True)
         if final.exists():  # no manifest: left by something that died; never read it
             shutil.rmtree(final)
         if tmp.exists() and not stage.resumable:
             shutil.rmtree(tmp)
-        resumed = tmp.is_dir() and any(tmp.iterdir())  # what a died attempt left (e.g. last.pt)
+        resumed = holds_work(tmp)  # what a died attempt left (e.g. last.pt)
         tmp.mkdir(parents=True, exist_ok=True)
+        _write_json(tmp / OWNER, {"pid": os.getpid(), "host": socket.gethostname(), "started": time.time()})
         self.log(node, "started", resumed=resumed)
         start = time.perf_counter()
         try:
-            stage.fn(node.config, inputs, tmp, ctx)
-        except Exception as e:  # (a kill leaves tmp behind: a resumable stage continues from it)
-            self.log(node, "failed", error=str(e).splitlines()[0][:300] if str(e) else type(e).__name__)
-            if not stage.resumable:
+            stage.run(node.config, inputs, tmp, ctx)
+        except BaseException as e:  # a SIGKILL runs nothing here: the next start sweeps it
+            if isinstance(e, Exception):
+                self.log(node, "failed", error=str(e).splitlines()[0][:300] if str(e) else type(e).__name__)
+            if not (stage.resumable and holds_work(tmp)):
                 shutil.rmtree(tmp, ignore_errors=True)
             raise
         wall = time.perf_counter() - start
-        _write_manifest(tmp, node, wall)
+        (tmp / OWNER).unlink()
+        _write_manifest(tmp, node, stage, ctx, wall)
         os.rename(tmp, final)
         self.log(node, "computed", wall_s=round(wall, 3))
+
+    def recompute(self, entry: Path, out: Path, ctx: StageContext | None = None) -> tuple[str, str]:
+        """Compute a complete entry again into `out` from its recorded config and inputs, with
+        its recorded runtime unless `ctx` is given: (the entry's digest, the recomputed one)."""
+        m = json.loads((entry / MANIFEST).read_text())
+        node, stage = Node(m["stage"], m["config"], m["inputs"]), get_stage(m["stage"])
+        if node.key != m["key"]:
+            raise SelfdError(f"{entry}: made by {m['stage']} version {m['version']}, the code is at "
+                             f"version {stage.version}; it can only be recomputed as key {node.key}")
+        ctx = ctx or recorded_runtime(m)
+        with _threads(ctx.threads):
+            stage.run(node.config, self.inputs(node), out, ctx)
+        return stage.digest(entry), stage.digest(out)

@@ -18,7 +18,7 @@ from selfd.evaluate.controller import ControllerConfig, PIDGains
 from selfd.evaluate.metrics import write_json
 from selfd.evaluate.suites import get_suite, run_suite
 from selfd.stages.evaluate import METRICS
-from selfd.stages.registry import StageContext, stage
+from selfd.stages.registry import StageContext, outputs_digest, stage
 from selfd.stages.train import load_planner
 from selfd.world.traffic import DriverProfile
 
@@ -44,7 +44,7 @@ def recorded(config: dict) -> list[str]:
     return [f"{name}{ext}" for name in names for ext in (".mp4", "_topdown.png")]
 
 
-@stage("closed_loop", version="1")
+@stage("closed_loop", version="1", digest=outputs_digest(METRICS, EPISODES))  # videos are records
 def closed_loop_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
     model = load_planner(inputs["checkpoint"])
     suite = dataclasses.replace(get_suite(config["suite"]), n_routes=config["routes"])  # its first n routes

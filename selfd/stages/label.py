@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from selfd.data.pseudo import PseudoLabels
 from selfd.evaluate.metrics import write_json
 from selfd.labelers.figure import plot_whatif
 from selfd.labelers.label import LabelerConfig, label
@@ -29,7 +30,12 @@ def labeler_config(d: dict) -> LabelerConfig:
     return LabelerConfig(**values, vo=vo)
 
 
-@stage("label", version="1")
+def labels_digest(folder: Path) -> str:
+    """The digest of a label entry's result: its pseudo-label table (metrics.json holds a rate)."""
+    return PseudoLabels(Path(folder) / LABELS).manifest["digest"]
+
+
+@stage("label", version="1", seed="labeler.seed", digest=labels_digest)
 def label_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
     frames = open_store(inputs["frames"])
     teacher = load_planner(inputs["teacher"]) if "teacher" in inputs else None

@@ -24,7 +24,12 @@ def prepare_args(config: dict, out: Path, workers: int = 1) -> PrepareArgs:
     return PrepareArgs(**values, out=str(out), workers=workers)
 
 
-@stage("prepare", version="1")
+def store_digest(output: Path) -> str:
+    """The digest of a prepared store's content (its manifest also holds paths and a time)."""
+    return open_store(output).digest
+
+
+@stage("prepare", version="1", digest=store_digest)
 def prepare_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
     prepare(prepare_args(config, out / STORE, ctx.prepare_workers))
 

@@ -3,16 +3,22 @@
 A stage is a named, versioned function (config, input directories, output directory, context).
 A node is one call of a stage: its key hashes the stage's name and code version, its resolved
 config and its inputs' keys, so equal work has equal keys wherever it comes from (a table,
-a row, a single-run command) and changed work never reads an old result.
+a row, a single-run command) and changed work never reads an old result. A stage runs with
+every global generator seeded from its config's seed, so a key also fixes its result.
 """
 from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Callable
+import random
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+
+import numpy as np
+import torch
 
 from selfd.errors import SelfdError
 
@@ -32,6 +38,29 @@ class StageContext:
 
 
 StageFn = Callable[[dict, dict[str, Path], Path, StageContext], None]
+DigestFn = Callable[[Path], str]
+MANIFEST = "manifest.json"  # the cache's record of an entry (wall time, host): not its result
+
+
+def files_digest(folder: Path) -> str:
+    """sha256 of every file's relative path and bytes (the cache manifest aside): the default
+    digest of a stage's result; stages whose files hold timings declare their own."""
+    h = hashlib.sha256()
+    folder = Path(folder)
+    for path in sorted(p for p in folder.rglob("*") if p.is_file() and p != folder / MANIFEST):
+        h.update(str(path.relative_to(folder)).encode() + b"\0")
+        h.update(hashlib.sha256(path.read_bytes()).digest())
+    return h.hexdigest()
+
+
+def outputs_digest(*names: str) -> DigestFn:
+    """The digest of only these files of an output dir (the others are records, e.g. videos)."""
+    def digest(folder: Path) -> str:
+        h = hashlib.sha256()
+        for name in names:
+            h.update(name.encode() + b"\0" + hashlib.sha256((Path(folder) / name).read_bytes()).digest())
+        return h.hexdigest()
+    return digest
 
 
 @dataclass(frozen=True)
@@ -40,17 +69,57 @@ class Stage:
     version: str  # bump when the stage's code computes something different
     fn: StageFn
     resumable: bool = False  # keep the temp dir of a died attempt (training resumes from last.pt)
+    seed: str = "seed"  # dotted path of the config entry that seeds it (absent: 0)
+    digest: DigestFn = files_digest  # content digest of an output dir: equal iff the same result
+
+    def seed_of(self, config: dict) -> int:
+        value = config
+        for part in self.seed.split("."):
+            if not isinstance(value, dict) or value.get(part) is None:
+                return 0
+            value = value[part]
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SelfdError(f"stage {self.name}: config {self.seed}={value!r} is not an integer seed")
+        return value
+
+    def run(self, config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
+        """Call the stage with every global generator seeded from its config first."""
+        with seeded(self.seed_of(config)):
+            self.fn(config, inputs, out, ctx)
 
 
 STAGES: dict[str, Stage] = {}
 
 
-def stage(name: str, version: str, resumable: bool = False) -> Callable[[StageFn], StageFn]:
-    """Register `fn(config, inputs, out, ctx)` as stage `name`; inputs maps name -> output dir."""
+def stage(name: str, version: str, resumable: bool = False, seed: str = "seed",
+          digest: DigestFn = files_digest) -> Callable[[StageFn], StageFn]:
+    """Register `fn(config, inputs, out, ctx)` as stage `name`; inputs maps name -> output dir.
+    seed: where in the config its seed is; digest: what identifies its result (selfd-cache verify)."""
     def register(fn: StageFn) -> StageFn:
-        STAGES[name] = Stage(name, version, fn, resumable)
+        STAGES[name] = Stage(name, version, fn, resumable, seed, digest)
         return fn
     return register
+
+
+@contextmanager
+def seeded(seed: int) -> Iterator[None]:
+    """Every global generator a stage may draw from (python, numpy, torch on CPU and CUDA) set
+    from `seed` before it builds anything (model init, samplers, workers' base seeds), so a key
+    determines its result whatever ran before in the process; the caller's states come back after."""
+    cuda = torch.cuda.is_initialized()
+    saved = (random.getstate(), np.random.get_state(), torch.get_rng_state(),
+             torch.cuda.get_rng_state_all() if cuda else None)
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)  # also every CUDA device's generator (lazily when not started yet)
+    try:
+        yield
+    finally:
+        random.setstate(saved[0])
+        np.random.set_state(saved[1])
+        torch.set_rng_state(saved[2])
+        if cuda:
+            torch.cuda.set_rng_state_all(saved[3])
 
 
 def get_stage(name: str) -> Stage:

@@ -15,11 +15,11 @@ from tqdm import tqdm
 from selfd.data.store import StoreWriter
 from selfd.errors import SelfdError
 from selfd.evaluate.suites import get_suite, suite_samples
-from selfd.stages.prepare import STORE
+from selfd.stages.prepare import STORE, store_digest
 from selfd.stages.registry import StageContext, stage
 
 
-@stage("suite_prepare", version="2")  # 2: every other scene starts at rest
+@stage("suite_prepare", version="2", digest=store_digest)  # 2: every other scene starts at rest
 def suite_prepare_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
     suite, size, n = get_suite(config["suite"]), tuple(config["size"]), int(config["samples"])
     if n < 1 or not config["towns"]:

@@ -10,17 +10,20 @@ selfd/evaluate/suites.py) whose camera the cil baseline projects with (None othe
                         queries per frame would make it S times longer): the run stops after
                         epochs x frames / batch steps, each a shuffled draw of labels;
 plus optional "init" (a train entry whose weights it starts from).
-Output: model.pt, planner.json (what load_planner needs), history.json. The stage is resumable:
-a died attempt left last.pt in the temp dir and train() continues from it.
+Output: model.pt, planner.json (what load_planner needs), history.json (with the weights'
+digest, which identifies the result: selfd-cache verify). The stage is resumable: a died attempt
+left last.pt in the temp dir and train() continues from it.
 """
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from selfd.data.dataset import SampleDataset
 from selfd.data.pseudo import PseudoLabelDataset
@@ -31,7 +34,7 @@ from selfd.models import Planner, PlannerConfig, build_planner
 from selfd.stages.prepare import open_store
 from selfd.stages.registry import StageContext, stage
 from selfd.train.augment import AugmentConfig
-from selfd.train.checkpoint import load_model_weights
+from selfd.train.checkpoint import load_checkpoint, load_model_weights
 from selfd.train.fixmatch import FixMatchConfig, FixMatchDataset, fixmatch_loss
 from selfd.train.loop import FINAL, LAST, TrainConfig, train
 from selfd.train.losses import LossConfig, planner_loss
@@ -74,6 +77,23 @@ def load_planner(folder: str | Path) -> Planner:
     return model
 
 
+def state_digest(weights: dict[str, torch.Tensor]) -> str:
+    """sha256 of a state_dict: each tensor's name, dtype, shape and bytes, in name order
+    (model.pt's bytes also hold the runtime config, so they are not the result)."""
+    h = hashlib.sha256()
+    for name in sorted(weights):
+        t = weights[name].detach().cpu()
+        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())  # canonical layout
+    return h.hexdigest()
+
+
+def weights_digest(folder: Path) -> str:
+    """The digest of a train entry's result: its model.pt weights."""
+    state = load_checkpoint(Path(folder) / FINAL)
+    return state_digest(state.get("model", state))
+
+
 def _check_size(store: Store, pcfg: PlannerConfig) -> None:
     if (store.width, store.height) != tuple(pcfg.image_size):
         raise SelfdError(f"{store.path}: frames are {store.width}x{store.height} but the planner "
@@ -103,13 +123,16 @@ def training_data(config: dict, inputs: dict[str, Path], tcfg: TrainConfig, pcfg
     return SampleDataset(store, rows), tcfg, planner_loss, loss
 
 
-@stage("train", version="1", resumable=True)
+# 2: seeded from train.seed before the planner is built (1 drew its init from an unseeded generator)
+@stage("train", version="2", resumable=True, seed="train.seed", digest=weights_digest)
 def train_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
     pcfg = planner_config(config["planner"])
     data, tcfg, loss_fn, loss_cfg = training_data(config, inputs, train_config(config["train"], ctx), pcfg)
     init = inputs["init"] / FINAL if "init" in inputs else None
-    result = train(build_planner(pcfg), data, tcfg, out, loss_fn, loss_cfg, init_weights=init)
+    model = build_planner(pcfg)
+    result = train(model, data, tcfg, out, loss_fn, loss_cfg, init_weights=init)
     (out / LAST).unlink(missing_ok=True)  # the resume point is no longer needed; model.pt is final
     (out / PLANNER).write_text(json.dumps(config["planner"], indent=2, sort_keys=True))
     (out / HISTORY).write_text(json.dumps({"history": result.history, "steps": result.steps,
-                                           "samples_per_s": result.samples_per_s}, indent=2))
+                                           "samples_per_s": result.samples_per_s,
+                                           "weights_sha256": state_digest(model.state_dict())}, indent=2))
