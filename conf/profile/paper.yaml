@@ -9,6 +9,7 @@ samples: null
 epochs: 128
 batch_size: 96
 lr: 1.0e-3
+lr_schedule: constant     # or cosine (conf/train/default.yaml)
 checkpoint_every_steps: 500
 amp: true                    # bf16 autocast on CUDA (ignored on the CPU)
 web_hours: 10.0

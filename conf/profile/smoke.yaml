@@ -8,6 +8,7 @@ samples: {train: 16, val: 8}  # exact sample counts per split
 epochs: 1
 batch_size: 8
 lr: 1.0e-3
+lr_schedule: constant     # or cosine (conf/train/default.yaml)
 checkpoint_every_steps: null  # last.pt after the (one) epoch only: checkpoints of a ResNet are 100+ MB
 amp: false
 web_hours: 1.0               # nominal hours of web video ...

@@ -3,6 +3,9 @@
 epochs: ${profile.epochs}
 batch_size: ${profile.batch_size}
 lr: ${profile.lr}
+# constant (the paper states no schedule) | cosine: lr x (1 + cos(pi step / steps)) / 2, decaying to
+# 0 over the run's steps (pre-training's steps too). cosine is a departure from the paper.
+lr_schedule: ${profile.lr_schedule}
 weight_decay: 0.0
 lambda_quality: 0.1          # L = L1 + lambda * BCE(quality)
 quality_tau: 1.0             # metres: the quality target is 1[ADE < tau]

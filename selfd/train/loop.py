@@ -46,6 +46,7 @@ class TrainConfig:
     grad_clip: float | None = None  # max global grad norm
     deterministic: bool = False  # torch.use_deterministic_algorithms (warn only) + no cudnn autotune
     ddp_find_unused: bool = False  # DDP: set for models with parameters some steps leave unused
+    lr_schedule: str = "constant"  # or "cosine": decay to 0 over the run's steps (not in the paper)
 
 
 @dataclass
@@ -85,6 +86,17 @@ class Hook:
 def dataset_label(dataset, fallback) -> str:
     """What an error message calls `dataset`: its store's path (SampleDataset), else `fallback`."""
     return str(getattr(getattr(dataset, "store", None), "path", None) or fallback)
+
+
+LR_SCHEDULES = ("constant", "cosine")
+
+
+def lr_at(cfg: TrainConfig, step: int, total: int) -> float:
+    """The lr of 0-based step `step` of `total`: a function of the step alone, so a resumed run
+    continues the schedule (torch's CosineAnnealingLR with T_max = total, stepped per step)."""
+    if cfg.lr_schedule == "cosine":
+        return cfg.lr * 0.5 * (1.0 + math.cos(math.pi * step / total))
+    return cfg.lr
 
 
 def _step_seed(seed: int, step: int, rank: int) -> int:
@@ -146,6 +158,8 @@ def _train_step(state: LoopState, run: _Run, batch: dict) -> dict[str, float]:
     if not math.isfinite(value):
         raise SelfdError(f"{state.out_dir}: loss is {value} at step {state.step + 1}")
     state.optimizer.zero_grad(set_to_none=True)
+    for group in state.optimizer.param_groups:
+        group["lr"] = lr_at(cfg, state.step, run.total)
     loss.backward()
     if cfg.grad_clip:
         torch.nn.utils.clip_grad_norm_(state.model.parameters(), cfg.grad_clip)
@@ -183,6 +197,8 @@ def train(model: torch.nn.Module, dataset, cfg: TrainConfig, out_dir: str | Path
     n = len(dataset)
     if n == 0:
         raise SelfdError(f"{dataset_label(dataset, out_dir)}: cannot train on an empty dataset")
+    if cfg.lr_schedule not in LR_SCHEDULES:
+        raise SelfdError(f"train.lr_schedule: unknown {cfg.lr_schedule!r}; known: {', '.join(LR_SCHEDULES)}")
     loss_fn, loss_cfg = _default_loss(loss_fn, loss_cfg)
     ctx = setup_distributed(cfg.device)
     flags = (torch.are_deterministic_algorithms_enabled(),
