@@ -55,9 +55,9 @@ def test_architecture_end_to_end_then_rerun_computes_nothing(tmp_path, monkeypat
     monkeypatch.chdir(tmp_path)
     overrides = ["+table=architecture", *SMOKE]
     result = sweep(overrides)
-    assert not result.failed and len(result.logged) == 6
+    assert not result.failed and len(result.logged) == 7
     cache = Cache(tmp_path / "cache")
-    assert result.counts.stages == 3 + 6 + 12 == count(cache, "computed")  # stores, models, evaluations
+    assert result.counts.stages == 3 + 6 + 1 + 14 == count(cache, "computed")  # stores, models, blind fit, evaluations
     stores = [Store(p / "store") for p in (cache.root / "prepare").iterdir() if p.is_dir()]
     assert sorted(len(s) for s in stores) == [8, 8, 16]
 
@@ -71,24 +71,24 @@ def test_architecture_end_to_end_then_rerun_computes_nothing(tmp_path, monkeypat
             assert run.data.metrics[key] >= 0
         tags = run.data.tags
         assert (tags["table"], tags["profile"], tags["data"], tags["seed"]) == ("architecture", "smoke", "synthetic", "0")
-        assert "stage.train" in tags and run.data.params["model.backbone"] == "resnet18"
+        assert ("stage.train" in tags or "stage.blind" in tags) and run.data.params["model.backbone"] == "resnet18"
 
     before = len(cache.events())
     again = sweep(overrides)
-    assert again.skipped == 6 and not again.logged and again.counts.stages == 0
+    assert again.skipped == 7 and not again.logged and again.counts.stages == 0
     assert not [e for e in cache.events()[before:] if e["event"] in ("started", "computed")]
-    assert len(runs(tmp_path, "architecture")[1]) == 6  # no duplicate cell
+    assert len(runs(tmp_path, "architecture")[1]) == 7  # no duplicate cell
 
     # the single-run command with the settings of a row is that row's cache entry
     from selfd.evaluate.__main__ import main as evaluate_main
     from selfd.train.__main__ import main as train_main
     folder = train_main(["data=nuscenes_boston", "model=bev_multi", *SMOKE])
     row = next(c for c in expand(overrides) if c.row == "bev_command_speed")
-    assert folder.name == row.plan.nodes["train"].key and count(cache, "computed") == 21
+    assert folder.name == row.plan.nodes["train"].key and count(cache, "computed") == 24
     metrics = evaluate_main([f"checkpoint={folder.name[:8]}", "target=nuscenes_singapore", *SMOKE,
                              f"out={tmp_path / 'm.json'}"])
     assert metrics["all"]["n"] == 8 and json.loads((tmp_path / "m.json").read_text()) == metrics
-    assert count(cache, "computed", "evaluate") == 12  # that evaluation was a row's too
+    assert count(cache, "computed", "evaluate") == 14  # that evaluation was a row's too
     assert f"checkpoint: {folder / 'model.pt'}" in capsys.readouterr().out
 
 

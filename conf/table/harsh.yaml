@@ -7,6 +7,7 @@ cell: selfd
 seeded: true
 overrides: [source=nuscenes_boston, 'targets=[nuscenes_singapore,argoverse,waymo]', labeler=whatif_uniform]
 rows:
+  blind: [table.cell=blind]      # control: per-command regression on speed, no image
   bev_planner: [table.cell=supervised]
   pretrained: [selfd.evaluate=pretrained]
   finetuned: [selfd.evaluate=finetuned]

@@ -9,6 +9,7 @@ cell: selfd
 seeded: true
 overrides: [source=nuscenes_boston, 'targets=[nuscenes_singapore,argoverse,waymo,nuscenes_boston]']
 rows:
+  blind: [table.cell=blind]                      # control: per-command regression on speed, no image
   bev_planner: [table.cell=supervised]           # the teacher itself (shared by every row)
   pretrained_vo: [labeler=vo, selfd.evaluate=pretrained]
   pretrained_no_whatif: [labeler=no_whatif, selfd.evaluate=pretrained]

@@ -43,6 +43,7 @@ METRIC_LABELS = {"ade": "ADE", "fde": "FDE", "coll": "Coll. %", "sr": "SR %", "r
                  "coll_per_10km": "Coll./10 km", "total_scenes": "Total scenes",
                  "night_scenes": "Night scenes", "rainy_scenes": "Rainy scenes"}
 METRIC_ORDER = list(METRIC_LABELS)
+ROW_LABELS = {"blind": "Blind (speed + command regression, no image)"}  # rows the paper does not have
 
 
 def better_sign(metric: str) -> int:
@@ -73,4 +74,6 @@ def column_label(column: tuple[str, str, str], counts: bool = False) -> str:
 def row_label(value, layout: Layout) -> str:
     if layout.row_field == "hours":
         return f"{float(value):g} h"
-    return DATASET_LABELS.get(value, value) if layout.row_field == "target" else str(value)
+    if layout.row_field == "target":
+        return DATASET_LABELS.get(value, value)
+    return ROW_LABELS.get(str(value), str(value))

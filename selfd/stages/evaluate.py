@@ -1,7 +1,7 @@
 """evaluate: open-loop metrics of a trained planner on a prepared store's labelled samples.
 
 Config: {"subsets": {name: "column==value"}} (condition subsets beside "all").
-Inputs: "checkpoint" (a train entry), "data" (a prepare entry). Output: metrics.json,
+Inputs: "checkpoint" (a train entry, or a blind one), "data" (a prepare entry). Output: metrics.json,
 {subset: {"ade", "fde", "coll", "n"}} as written by selfd.evaluate.metrics.write_json.
 """
 from __future__ import annotations
@@ -17,9 +17,9 @@ from selfd.data.store import Store
 from selfd.errors import SelfdError
 from selfd.evaluate.metrics import evaluate_open_loop, write_json
 from selfd.evaluate.predict import predict
+from selfd.stages.blind import load_model
 from selfd.stages.prepare import open_store
 from selfd.stages.registry import StageContext, stage
-from selfd.stages.train import load_planner
 
 METRICS = "metrics.json"
 
@@ -43,6 +43,6 @@ def evaluate_planner(model: torch.nn.Module, store: Store, subsets: dict[str, st
 
 @stage("evaluate", version="1")
 def evaluate_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
-    metrics = evaluate_planner(load_planner(inputs["checkpoint"]), open_store(inputs["data"]),
+    metrics = evaluate_planner(load_model(inputs["checkpoint"]), open_store(inputs["data"]),
                                config["subsets"], ctx)
     write_json(metrics, out / METRICS)

@@ -7,11 +7,11 @@ from collections.abc import Callable
 from selfd.errors import SelfdError
 from selfd.sweep.build import CellPlan, statistics, supervised
 from selfd.sweep.closed_loop_cells import closed_loop
-from selfd.sweep.recipes import fixmatch, selfd
+from selfd.sweep.recipes import blind, fixmatch, selfd
 
 CELL_KINDS: dict[str, Callable[[dict, str], CellPlan]] = {
     "supervised": supervised, "statistics": statistics, "selfd": selfd, "fixmatch": fixmatch,
-    "closed_loop": closed_loop}
+    "closed_loop": closed_loop, "blind": blind}
 
 
 def build_cell(cfg: dict, name: str) -> CellPlan:

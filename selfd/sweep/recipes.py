@@ -7,6 +7,7 @@ the next iteration's teacher. The row evaluates the last iteration's pre-trained
 fine-tuned student (`selfd.evaluate`). Only the source and the unlabelled video are read:
 the targets' frames only ever reach evaluation.
 fixmatch: one joint training on the source plus the unlabelled video's frames.
+blind: the control that sees no image (selfd/stages/blind.py), fit on the source's labels.
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from selfd.stages.label import FIGURE
 from selfd.sweep.build import CellPlan, evaluate_targets, prepare_node, source_node, train_node
 
 STUDENTS = ("pretrained", "finetuned")
+BLIND = {"degree": 2, "samples_per_term": 10}  # speed polynomial per command
 
 
 def label_node(cfg: dict, frames: Node, teacher: Node | None, source: Node, label: str) -> Node:
@@ -67,4 +69,11 @@ def fixmatch(cfg: dict, name: str) -> CellPlan:
     extra = {"fixmatch": dict(cfg["fixmatch"]) | {"seed": cfg["seed"]}}
     model = plan.add("train", train_node(cfg, {"data": source, "unlabelled": frames}, f"train {name}",
                                          extra=extra))
+    return evaluate_targets(plan, cfg, model, name)
+
+
+def blind(cfg: dict, name: str) -> CellPlan:
+    plan = CellPlan()
+    source = source_node(plan, cfg)
+    model = plan.add("blind", Node("blind", dict(BLIND), {"data": source.ref}, label=f"fit {name}"))
     return evaluate_targets(plan, cfg, model, name)
