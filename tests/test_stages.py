@@ -5,13 +5,17 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+import random
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
+import torch
 
 from selfd.errors import SelfdError
 from selfd.stages import MANIFEST, Cache, Node, StageContext, stage
+from selfd.stages.cache import OWNER, _locked
 from selfd.stages.statistics import scene_counts
 
 CTX = StageContext()
@@ -25,11 +29,21 @@ def toy_stage(config, inputs, out, ctx):
     (out / "value.txt").write_text(text)
     if config.get("fail"):
         raise SelfdError("toy: asked to fail")
+    if config.get("interrupt"):
+        raise KeyboardInterrupt
+
+
+@stage("toy_random", version="1", seed="run.seed")
+def toy_random(config, inputs, out, ctx):
+    """Records a draw of every global generator."""
+    (out / "value.txt").write_text(f"{torch.rand(1).item()} {np.random.rand()} {random.random()}")
 
 
 @stage("toy_resumable", version="1", resumable=True)
 def toy_resumable(config, inputs, out, ctx):
     """Dies after writing a partial file the first time; the second attempt sees it."""
+    if config.get("fail"):
+        raise SelfdError("toy_resumable: failed before writing anything")
     partial = out / "partial.txt"
     if not partial.exists():
         partial.write_text("half")
@@ -85,6 +99,11 @@ def test_entry_without_manifest_is_recomputed_and_failures_leave_nothing_complet
         cache.ensure(bad, CTX)
     assert not cache.complete(bad.ref) and not cache.path(bad.ref).exists()
     assert events(cache, "failed")[0]["key"] == bad.key
+    with pytest.raises(KeyboardInterrupt):
+        cache.ensure(Node("toy", {"name": "z", "interrupt": True}), CTX)
+    with pytest.raises(SelfdError, match="before writing anything"):  # resumable, but nothing to resume
+        cache.ensure(Node("toy_resumable", {"name": "e", "fail": True}), CTX)
+    assert not list(tmp_path.glob("*/.tmp-*"))  # failures leave no temp dir behind
 
 
 def test_resumable_stage_continues_its_temp_dir_others_start_clean(tmp_path):
@@ -93,6 +112,8 @@ def test_resumable_stage_continues_its_temp_dir_others_start_clean(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         cache.ensure(node, CTX)
     assert not cache.complete(node.ref)
+    owner = json.loads((cache.path(node.ref).with_name(f".tmp-{node.key}") / OWNER).read_text())
+    assert owner["pid"] == os.getpid()  # the kept temp dir says who made it
     cache.ensure(node, CTX)
     assert (cache.path(node.ref) / "value.txt").read_text() == "resumed from half"
     assert [e["resumed"] for e in events(cache, "started")] == [False, True]
@@ -104,6 +125,42 @@ def test_resumable_stage_continues_its_temp_dir_others_start_clean(tmp_path):
     (stale / "junk").write_text("from a died attempt")
     cache.ensure(plain, CTX)
     assert not (cache.path(plain.ref) / "junk").exists()
+    assert not (cache.path(node.ref) / OWNER).exists() and not (cache.path(plain.ref) / OWNER).exists()
+
+
+def _died_attempt(cache: Cache, stage: str, key: str, *files: str) -> Path:
+    """The temp dir a SIGKILLed worker leaves: its owner record (a pid now gone) and its files."""
+    tmp = cache.root / stage / f".tmp-{key * 20}"
+    tmp.mkdir(parents=True)
+    (tmp / OWNER).write_text(json.dumps({"pid": 2**22 + 1, "host": "gone"}))
+    for name in files:
+        (tmp / name).write_text("half")
+    return tmp
+
+
+def test_temp_dirs_of_dead_owners_are_swept_resume_state_and_live_ones_kept(tmp_path):
+    cache = Cache(tmp_path)
+    empty, partial, live = (_died_attempt(cache, "toy", k, *f) for k, f in [("1", ()), ("2", ("v",)), ("3", ())])
+    resume, bare = _died_attempt(cache, "toy_resumable", "4", "partial.txt"), _died_attempt(cache, "toy_resumable", "5")
+    with _locked(tmp_path / "toy" / f"{'3' * 20}.lock"):  # a live worker computes that key
+        cache.ensure(Node("toy", {"name": "sweeps"}), CTX)
+        with pytest.raises(KeyboardInterrupt):
+            cache.ensure(Node("toy_resumable", {"name": "sweeps too"}), CTX)
+    assert not empty.exists() and not partial.exists() and not bare.exists()
+    assert live.is_dir() and (resume / "partial.txt").is_file()
+
+
+def test_stages_run_seeded_from_their_config_and_leave_the_callers_generators(tmp_path):
+    cache, before = Cache(tmp_path), torch.get_rng_state()
+    draws = {}
+    for name, seed in [("a", 1), ("b", 1), ("c", 2)]:
+        node = Node("toy_random", {"name": name, "run": {"seed": seed}})
+        cache.ensure(node, CTX)
+        draws[name] = (cache.path(node.ref) / "value.txt").read_text()
+    assert draws["a"] == draws["b"] != draws["c"]
+    assert torch.equal(torch.get_rng_state(), before)
+    with pytest.raises(SelfdError, match="run.seed='x' is not an integer seed"):
+        cache.ensure(Node("toy_random", {"name": "d", "run": {"seed": "x"}}), CTX)
 
 
 def _ensure_in_child(root: str, barrier) -> None:
