@@ -6,13 +6,16 @@ from __future__ import annotations
 import json
 import sys
 
+import pandas as pd
 import pytest
+import yaml
 
 from selfd.cli import run
 from selfd.errors import SelfdError
 from selfd.report import __main__ as report_cli
 from selfd.report import export as export_cli
-from selfd.report.build import build_report
+from selfd.report.aggregate import config_diff, resolve_variants
+from selfd.report.build import DEFAULT_PROFILE, TABLE_DIR, build_report
 from selfd.report.layouts import BY_NAME
 from selfd.tracking import Tracker, load_runs
 from selfd.tracking.export import export_runs, read_export
@@ -130,6 +133,13 @@ def test_other_profiles_never_overwrite_the_committed_report(db, tmp_path):
     assert "7.00" in (out / "smoke" / "architecture.md").read_text()
     assert "5.00" in (out / "smoke" / "pseudo_labeling.md").read_text()
     assert (out / "pseudo_labeling.md").read_text() == "laptop table\n"
+    build_report(uri, out, tables, layouts=LAYOUTS, claims=[])
+    assert (out / "index.md").read_text().endswith("## Other profiles\n\n- [smoke](smoke/index.md)\n")
+
+
+def test_default_profile_is_the_sweeps():
+    conf = yaml.safe_load((TABLE_DIR.parent / "config.yaml").read_text())
+    assert {"profile": DEFAULT_PROFILE} in conf["defaults"]
 
 
 def test_stale_figure_removed_only_with_its_table(db, tmp_path):
@@ -159,3 +169,22 @@ def test_bad_export_line_names_file_and_line(tmp_path):
     path.write_text('{"run_id": "a", "tags": {}, "params": {}, "metrics": {}}\n{"run_id": 3}\n')
     with pytest.raises(SelfdError, match=r"architecture.jsonl:2: run record without run_id, tags"):
         read_export(path)
+
+
+def _fake_runs(lrs: list[str], row: str = "hours_low"):
+    return pd.DataFrame({"run_id": [f"r{i}" for i in range(len(lrs))], "start_time": range(len(lrs)),
+                         "tags.profile": "laptop", "tags.data": "synthetic", "tags.row": row, "tags.hours": "5",
+                         "tags.seed": [str(i) for i in range(len(lrs))], "params.train.lr": lrs,
+                         "params.seed": [str(i) for i in range(len(lrs))], "metrics.waymo/all/ade": 1.0})
+
+
+def test_variants_without_named_rows_are_left_out_with_a_note():
+    runs, notes = resolve_variants(_fake_runs(["0.001", "0.001", "0.0003"]), BY_NAME["hours"])
+    assert list(runs["run_id"]) == ["r0", "r1"]
+    assert notes == ["Left out: 1 run(s) of hours_low with another config than the row's (train.lr=0.0003)."]
+
+
+def test_the_row_is_the_config_with_most_runs_the_latest_on_a_tie():
+    runs, _ = resolve_variants(_fake_runs(["0.001", "0.0003"], "bev"), BY_NAME["architecture"])
+    assert list(runs["report_row"]) == ["bev (train.lr=0.001)", "bev"]
+    assert config_diff({"a": "1", "seed": "0"}, {"a": "1", "b": "2", "seed": "1"}) == "b=(unset)"

@@ -13,12 +13,15 @@ from selfd.report.curves import plot_hours_curve
 from selfd.tracking import Tracker
 
 # Table 1 ADE per seed: single-branch is best (so "multi-branch beats single-branch" fails),
-# the BEV planner beats CIL (holds); bev_none has one seed only (no ± shown).
+# the BEV planner beats CIL (holds); bev_none has one seed only (no ± shown). On the source's
+# val split the BEV planner is far better than the blind control (the image gate holds).
 ADE = {"cil_baseline": [1.9, 2.1], "bev_none": [4.1], "bev_command": [3.5, 3.7],
-       "bev_speed": [1.4, 1.5], "bev_command_speed": [1.1, 1.2], "bev_single_branch": [1.0, 1.0]}
+       "bev_speed": [1.4, 1.5], "bev_command_speed": [1.1, 1.2], "bev_single_branch": [1.0, 1.0],
+       "blind": [2.5, 2.6]}
+SOURCE_ADE = {"bev_command_speed": [1.0, 1.1], "blind": [3.0, 3.1]}
 TAGS = {"profile": "smoke", "data": "synthetic"}
 TABLE_CONF = """name: architecture
-rows: {cil_baseline: [], bev_none: [], bev_command: [], bev_speed: [], bev_command_speed: [],
+rows: {blind: [], cil_baseline: [], bev_none: [], bev_command: [], bev_speed: [], bev_command_speed: [],
        bev_single_branch: []}
 columns: [{target: nuscenes_singapore, subset: all}]
 metrics: [ade, fde]
@@ -35,9 +38,10 @@ def _log_tables(uri):
     parent = arch.start_sweep("sweep")
     for row, values in ADE.items():
         for seed, ade in enumerate(values):
+            source = {"nuscenes_boston/all/ade": SOURCE_ADE[row][seed]} if row in SOURCE_ADE else {}
             _log(arch, parent, f"{row}/{seed}", {"row": row, "seed": seed, "cell_key": f"{row}-{seed}"},
                  {"nuscenes_singapore/all/ade": ade, "nuscenes_singapore/all/fde": 2 * ade,
-                  "nuscenes_singapore/night/ade": 9.0})
+                  "nuscenes_singapore/night/ade": 9.0, **source})
     with pytest.raises(RuntimeError):  # a FAILED cell: its absurd number must not count
         tags = {**TAGS, "row": "cil_baseline", "seed": 5, "cell_key": "x"}
         with arch.cell(parent, "broken", {}, tags) as run:
@@ -79,7 +83,7 @@ def test_table_cells_mean_std_best_and_paper(report):
     assert "**1.00 ± 0.00** (1.21)" in md and md.count("**1.00 ± 0.00**") == 1  # best ADE of the column
     assert "**2.00 ± 0.00** (–)" in md            # FDE: declared by the table, not in the paper
     assert "9.00" not in md                                                  # undeclared subset column
-    assert "seeds 0, 1 · runs 11" in md and "profile smoke · data synthetic" in md
+    assert "seeds 0, 1 · runs 13" in md and "profile smoke · data synthetic" in md
     assert "Scaled-down setting: profile smoke (profile.backbone=resnet18)" in md
     assert "must not be mistaken" in md
     tex = (out / "architecture.tex").read_text()

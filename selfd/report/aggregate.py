@@ -98,8 +98,8 @@ def resolve_variants(runs: pd.DataFrame, layout: Layout) -> tuple[pd.DataFrame, 
             label, n = f"{row} ({diff})", len(picked)
             if layout.row_field == "row":
                 runs.loc[picked, REPORT_ROW] = label
-                notes.append(f"Variant {label}: {n} run(s) whose config differs from the {n_main} of "
-                             f"row {row} ({diff}); shown as its own row, never averaged into {row}.")
+                notes.append(f"Variant {label}: {n} run(s) whose config differs from that of the {n_main} "
+                             f"run(s) of row {row}; shown as its own row, never averaged into it.")
             else:
                 dropped.extend(picked)
                 notes.append(f"Left out: {n} run(s) of {row} with another config than the row's ({diff}).")
