@@ -6,9 +6,11 @@ they stay importable and testable without a config system.
 from __future__ import annotations
 
 import dataclasses
+import signal
 import sys
+import threading
 import typing
-from typing import Callable, TypeVar
+from typing import Callable, NoReturn, TypeVar
 
 from selfd.errors import SelfdError
 
@@ -53,13 +55,30 @@ def parse(cls: type[T], argv: list[str]) -> T:
         raise SelfdError(str(exc)) from None
 
 
+def close_bars() -> None:
+    """Close every open tqdm bar: an exception skips their close(), and an unclosed bar redraws
+    itself at exit, after the error line (tqdm's instances are a class-wide set)."""
+    std = sys.modules.get("tqdm.std")
+    for bar in list(getattr(getattr(std, "tqdm", None), "_instances", ())):
+        bar.close()
+
+
+def last_line(line: str, code: int) -> NoReturn:
+    """Print `line` as the last thing on stderr (after any progress bar) and exit with `code`."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C adds no traceback now
+    close_bars()
+    sys.stdout.flush()
+    print(line, file=sys.stderr, flush=True)
+    sys.exit(code)
+
+
 def run(main: Callable[[list[str]], object]) -> None:
-    """Run a CLI main; a SelfdError becomes one `error:` line on stderr and exit status 2."""
+    """Run a CLI main; a SelfdError becomes one `error:` line on stderr and exit status 2,
+    Ctrl-C (KeyboardInterrupt) one `interrupted` line and exit status 130."""
     try:
         main(sys.argv[1:])
     except SelfdError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        sys.exit(2)
+        last_line(f"error: {exc}", 2)
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        sys.exit(130)
+        last_line("interrupted", 130)

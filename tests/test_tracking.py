@@ -4,6 +4,9 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import socket
+import subprocess
+import sys
 import time
 from dataclasses import dataclass
 
@@ -12,6 +15,7 @@ import pytest
 from selfd.errors import SelfdError
 from selfd.tracking import Tracker, flatten_params, load_runs
 from selfd.tracking.params import MAX_PARAM_VALUE
+from selfd.tracking.tracker import HOST_TAG, PID_TAG, PROCESS_TAG, TrackingError
 
 FORK = multiprocessing.get_context("fork")
 
@@ -161,3 +165,62 @@ def test_flatten_params():
         flatten_params([1, 2])
     with pytest.raises(SelfdError, match="experiment"):
         Tracker("sqlite:///unused.db")
+
+
+def dead_pid() -> int:
+    """The pid of a process that has exited (and been reaped)."""
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_end_dead_runs_kills_only_runs_of_gone_processes_on_this_host(uri):
+    tracker = Tracker(uri, "selfd/dead_sweep")
+    gone = {PID_TAG: dead_pid()}
+    parent = tracker.start_sweep("killed sweep", gone)
+    with pytest.raises(KeyboardInterrupt):  # leaves the child KILLED: make it RUNNING again below
+        with tracker.cell(parent, "orphan", {}, {"cell_key": "o"} | gone):
+            raise KeyboardInterrupt
+    orphan = tracker._search("attributes.run_name = 'orphan'")[0].info.run_id
+    tracker.client.update_run(orphan, "RUNNING")
+    tracker.client.create_run(tracker.experiment_id, run_name="untagged",
+                              tags={"mlflow.parentRunId": parent})  # a child logged before the pid tags
+    tracker.start_sweep("namesake", {PID_TAG: os.getpid(), PROCESS_TAG: "another process"})
+    live = tracker.start_sweep("live")  # this process's own
+    elsewhere = tracker.start_sweep("elsewhere", gone | {HOST_TAG: socket.gethostname() + "-other"})
+    assert tracker.end_dead_runs() == 3  # the dead parent, its child, the namesake
+    assert _status(tracker, "killed sweep") == _status(tracker, "orphan") == _status(tracker, "untagged") == ["KILLED"]
+    assert _status(tracker, "namesake") == ["KILLED"]
+    assert _status(tracker, "live") == _status(tracker, "elsewhere") == ["RUNNING"]
+    assert tracker.end_dead_runs() == 0
+    tracker.end_sweep(live)
+    tracker.end_sweep(elsewhere)
+
+
+def test_a_dead_forked_worker_s_cell_is_ended_by_its_parent(uri):
+    tracker = Tracker(uri, "selfd/dead_fork")
+    parent = tracker.start_sweep("sweep")
+    worker = FORK.Process(target=_cell_forever, args=(tracker, parent, "ghost", True))
+    worker.start()
+    worker.join(20)  # the fork shares this process's token, not its pid
+    assert tracker.end_dead_runs() == 1
+    assert _status(tracker, "ghost") == ["KILLED"] and _status(tracker, "sweep") == ["RUNNING"]
+
+
+@pytest.mark.parametrize("content, message", [
+    (os.urandom(4096), "not an MLflow/SQLite database"),
+    (b"SQLite format 3\x00" + b"garbage" * 100, "not an MLflow/SQLite database"),  # past the header
+    (None, "not a file"),
+])
+def test_a_database_that_cannot_work_is_one_line_naming_it(content, message, tmp_path):
+    db = tmp_path / "mlflow.db"
+    if content is None:
+        db.mkdir()
+    else:
+        db.write_bytes(content)
+    with pytest.raises(TrackingError) as info:
+        Tracker(f"sqlite:///{db}", "selfd/architecture")
+    assert str(info.value).startswith(f"{db}: {message}") and "\n" not in str(info.value)
+    assert content is None or db.read_bytes() == content  # left as it was
+    with pytest.raises(TrackingError, match="no such folder"):
+        Tracker(f"sqlite:///{tmp_path / 'absent' / 'mlflow.db'}", "selfd/architecture")

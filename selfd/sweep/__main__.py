@@ -16,21 +16,21 @@ from __future__ import annotations
 import signal
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import hydra
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import OmegaConf
-
+from selfd import cli
 from selfd.errors import SelfdError
-from selfd.sweep.cells import Cell, expand
-from selfd.sweep.config import CONF_DIR, CONFIG, override_key
-from selfd.sweep.run import Settings, SweepResult, run_sweep
+
+if TYPE_CHECKING:  # Hydra, MLflow and torch load inside main(): Ctrl-C while they load is one line too
+    from selfd.sweep.cells import Cell
+    from selfd.sweep.run import Settings, SweepResult
 
 _EXPANDED: dict[tuple[str, ...], list[Cell]] = {}  # cells composed before Hydra starts
 
 
 def config_overrides(argv: list[str]) -> list[str] | None:
     """The config overrides in argv; None when Hydra's own flags (--help, --cfg, ...) are given."""
+    from selfd.sweep.config import override_key
     if any(a.startswith("-") for a in argv):
         return None
     return [a for a in argv if override_key(a).split(".")[0] != "hydra"]
@@ -53,27 +53,29 @@ def summary(result: SweepResult, settings: Settings) -> str:
     lines = [(f"{result.cells} cells: {len(result.logged)} logged FINISHED, {result.skipped} skipped "
               f"(already FINISHED), {len(result.failed)} FAILED; {n.stages} stages: {n.computed} computed, "
               f"{n.hits} cache hits; {result.wall_s:.1f} s")]
+    if result.ended:
+        lines.append(f"  {result.ended} RUNNING runs of dead sweep processes marked KILLED")
     lines += [f"  {c.table} {c.run_name}: {headline(c, m)}" for c, m in result.logged]
     lines += [f"  FAILED {f}" for f in result.failed]
     lines.append(f"MLflow {settings.tracking_uri}: mlflow ui --backend-store-uri {settings.tracking_uri}")
     return "\n".join(lines)
 
 
-def _fail(message: str) -> None:
-    print(f"error: {message}", file=sys.stderr)
-    sys.exit(2)
+def _task(cfg) -> None:
+    """The Hydra app: run the cells the command line chose, print and keep the summary."""
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import OmegaConf
 
-
-@hydra.main(config_path=str(CONF_DIR), config_name=CONFIG, version_base=None)
-def app(cfg) -> None:
+    from selfd.sweep.cells import expand
+    from selfd.sweep.run import Settings, run_sweep
     overrides = list(HydraConfig.get().overrides.task)
     try:
         cells = _EXPANDED.get(tuple(overrides)) or expand(overrides)
         settings = Settings.from_config(OmegaConf.to_container(cfg, resolve=True))
         tables = "+".join(dict.fromkeys(c.table for c in cells))
         result = run_sweep(cells, settings, name=f"{tables} ({cells[0].config['profile']['name']})")
-    except SelfdError as e:
-        _fail(str(e))
+    except SelfdError as e:  # here, not in main(): Hydra would print it as a traceback
+        cli.last_line(f"error: {e}", 2)
     text = summary(result, settings)
     print(text)
     (Path(HydraConfig.get().runtime.output_dir) / "summary.txt").write_text(text + "\n")
@@ -85,19 +87,20 @@ def _interrupt(signum, frame) -> None:
     raise KeyboardInterrupt  # SIGTERM (e.g. a cluster's time limit): end the MLflow runs as KILLED
 
 
-def main() -> None:
-    overrides = config_overrides(sys.argv[1:])
+def _main(argv: list[str]) -> None:
+    import hydra
+
+    from selfd.sweep.cells import expand
+    from selfd.sweep.config import CONF_DIR, CONFIG
+    overrides = config_overrides(argv)
     if overrides is not None:  # config errors as one line, before Hydra reports them its way
-        try:
-            _EXPANDED[tuple(overrides)] = expand(overrides)
-        except SelfdError as e:
-            _fail(str(e))
+        _EXPANDED[tuple(overrides)] = expand(overrides)
+    hydra.main(config_path=str(CONF_DIR), config_name=CONFIG, version_base=None)(_task)()
+
+
+def main() -> None:
     signal.signal(signal.SIGTERM, _interrupt)
-    try:
-        app()
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        sys.exit(130)
+    cli.run(_main)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ from selfd.errors import SelfdError
 from selfd.sweep.build import CellPlan
 from selfd.sweep.kinds import build_cell
 from selfd.sweep.config import CONF_DIR, Composer, ConfigError, merge_overrides, override_key, table_names
+from selfd.sweep.options import check_options
 
 # Config keys that say how or what to run, not what a cell is: not in its key or its params.
 RUNTIME_KEYS = ("executor", "runtime", "cache_dir", "tracking_uri", "rows", "seeds", "table")
@@ -71,6 +72,7 @@ def make_cell(table: dict, row: str, seed: int, overrides: list[str], compose: C
     try:
         cfg = compose(merge_overrides([f"+table={table['name']}"], table.get("overrides", []),
                                       table["rows"][row], user_overrides(overrides), [f"seed={seed}"]))
+        check_options(cfg)  # a table's or row's own overrides may set a bad value too
         return Cell(table["name"], row, seed, cfg, build_cell(cfg, row))
     except SelfdError as e:
         raise ConfigError(f"{CONF_DIR / 'table' / (table['name'] + '.yaml')}: row {row}: {e}") from None
@@ -81,6 +83,7 @@ def expand(overrides: list[str], compose: Composer | None = None) -> list[Cell]:
     Pass a Composer to share its compositions with later calls of it."""
     compose = compose or Composer()
     top = compose(overrides)
+    check_options(top)  # the command line's values, named as given (before any row's prefix)
     tables = {name: top["table"] if name == top["table"]["name"] else table_config(name, overrides, compose)
               for name in selected_tables(top)}
     cells = []

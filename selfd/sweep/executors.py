@@ -29,6 +29,12 @@ def run_node(node: Node, cache_root: str, ctx: StageContext) -> bool:
     return Cache(cache_root).ensure(node, ctx)
 
 
+def _ignore_sigint() -> None:
+    """In a worker: Ctrl-C reaches the whole process group, but only the parent handles it
+    (it then terminates the workers), so no worker prints a KeyboardInterrupt traceback."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def run_job(node: Node, cache_root: str, ctx: StageContext) -> bool:
     """run_node in a submitit job. submitit ignores SIGTERM (to requeue on preemption); the
     fork pools of a stage inherit that and then never end on Pool.terminate(), so restore it:
@@ -65,8 +71,8 @@ class LocalExecutor:
     def submit(self, node: Node):
         return _Finished(run_node, node, str(self.cache.root), self.ctx)
 
-    def close(self) -> None:
-        pass
+    def close(self, abort: bool = False) -> None:
+        """Wait for what runs; `abort` (Ctrl-C, an error): end it now instead."""
 
 
 class ProcessesExecutor(LocalExecutor):
@@ -81,7 +87,7 @@ class ProcessesExecutor(LocalExecutor):
 
     def _new_pool(self) -> ProcessPoolExecutor:
         # spawn: a forked copy of a process that already runs torch threads can deadlock
-        return ProcessPoolExecutor(self.max_parallel, mp_context=get_context("spawn"))
+        return ProcessPoolExecutor(self.max_parallel, mp_context=get_context("spawn"), initializer=_ignore_sigint)
 
     def submit(self, node: Node):
         try:
@@ -91,7 +97,10 @@ class ProcessesExecutor(LocalExecutor):
             self.pool = self._new_pool()
             return self.pool.submit(run_node, node, str(self.cache.root), self.ctx)
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
+        if abort:  # a stage killed mid-way leaves only its temp dir, which a rerun resumes or clears
+            for process in list((self.pool._processes or {}).values()):  # no public way before 3.14
+                process.terminate()
         self.pool.shutdown(wait=True, cancel_futures=True)
 
 

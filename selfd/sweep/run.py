@@ -46,6 +46,7 @@ class StageCounts:
 class SweepResult:
     cells: int = 0
     skipped: int = 0  # already FINISHED in MLflow
+    ended: int = 0  # RUNNING runs of dead sweep processes, marked KILLED at the start
     counts: StageCounts = field(default_factory=StageCounts)
     logged: list[tuple[Cell, dict]] = field(default_factory=list)  # cells FINISHED now, with metrics
     failed: list[str] = field(default_factory=list)  # "<table> <run name>: <error>"
@@ -88,8 +89,10 @@ def run_nodes(nodes: list[Node], settings: Settings, on_done: OnDone | None = No
                 on_done(node, hit, error)
         try:
             schedule(nodes, cache, executor, report)
-        finally:
-            executor.close()
+        except BaseException:  # Ctrl-C, a tracking error: stop the workers, do not wait for them
+            executor.close(abort=True)
+            raise
+        executor.close()
     return counts
 
 
@@ -100,9 +103,10 @@ def run_sweep(cells: list[Cell], settings: Settings, tracker_factory: Callable |
     if tracker_factory is None:
         from selfd.tracking import Tracker as tracker_factory
     trackers = {t: tracker_factory(settings.tracking_uri, f"selfd/{t}") for t in dict.fromkeys(c.table for c in cells)}
+    ended = sum(tracker.end_dead_runs() for tracker in trackers.values())
     finished = {t: tracker.finished_cells() for t, tracker in trackers.items()}  # one query per table
     pending = [c for c in cells if c.key not in finished[c.table]]
-    result = SweepResult(cells=len(cells), skipped=len(cells) - len(pending))
+    result = SweepResult(cells=len(cells), skipped=len(cells) - len(pending), ended=ended)
     if pending:
         tables = list(dict.fromkeys(c.table for c in pending))
         first = pending[0].config

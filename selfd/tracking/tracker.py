@@ -10,8 +10,10 @@ import contextlib
 import logging
 import os
 import signal
+import socket
 import threading
 import time
+import uuid
 from pathlib import Path
 
 from selfd.errors import SelfdError
@@ -20,8 +22,18 @@ from selfd.tracking.params import clean_tags, clip, flatten_params, git_commit, 
 DEFAULT_URI = "sqlite:///mlflow.db"
 PARENT_TAG = "mlflow.parentRunId"
 END_STATUSES = ("FINISHED", "FAILED", "KILLED")
+# The process that owns a run while it is RUNNING: pid, host and a token unique to the process
+# (a pid repeats, e.g. in every fresh container: the token tells this process from a dead namesake;
+# a forked child shares the token but not the pid).
+PID_TAG, HOST_TAG, PROCESS_TAG = "selfd.pid", "selfd.host", "selfd.process"
+_PROCESS = uuid.uuid4().hex
 _BATCH = 100  # MLflow's limit on params (and tags) per log_batch call
 _LOCK_RETRIES = 5
+_SQLITE_HEADER = b"SQLite format 3\x00"
+
+
+class TrackingError(SelfdError):
+    """The tracking store cannot be opened, read or written (e.g. a garbage mlflow.db)."""
 
 
 class Terminated(SystemExit):
@@ -35,6 +47,51 @@ def sqlite_path(uri: str) -> Path | None:
     return Path(uri[len("sqlite:///"):]).resolve()
 
 
+def store_error(uri: str, exc: Exception) -> TrackingError:
+    """One line naming the database (or URI) for an MLflow / SQLAlchemy failure."""
+    where = sqlite_path(uri) or uri
+    first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+    if "not a database" in first:
+        return TrackingError(f"{where}: not an MLflow/SQLite database")
+    return TrackingError(f"{where}: MLflow tracking store failed: {first[:300]}")
+
+
+def check_database(uri: str) -> None:
+    """A `sqlite:///` database that cannot work, in one line before MLflow retries it for minutes."""
+    db = sqlite_path(uri)
+    if db is None:
+        return
+    if db.exists() and not db.is_file():
+        raise TrackingError(f"{db}: not a file (the MLflow database of tracking_uri={uri})")
+    if not db.parent.is_dir():
+        raise TrackingError(f"{db.parent}: no such folder for the MLflow database of tracking_uri={uri}")
+    if db.is_file() and db.stat().st_size:
+        with db.open("rb") as f:
+            if f.read(16) != _SQLITE_HEADER:
+                raise TrackingError(f"{db}: not an MLflow/SQLite database")
+
+
+@contextlib.contextmanager
+def _store(uri: str):
+    """Around MLflow calls only (never user code): their errors become a TrackingError."""
+    try:
+        yield
+    except SelfdError:
+        raise
+    except Exception as exc:
+        raise store_error(uri, exc) from exc
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
 def _client(uri: str):
     # No connection pool: forked workers then share no open SQLite connection with the parent.
     os.environ.setdefault("MLFLOW_SQLALCHEMYSTORE_POOLCLASS", "NullPool")
@@ -44,12 +101,13 @@ def _client(uri: str):
     return MlflowClient(tracking_uri=uri)
 
 
-def _retry(call, *args, **kwargs):
+def _retry(uri: str, call, *args, **kwargs):
     """Run a write; on SQLite's `database is locked` wait a little and try again."""
     for attempt in range(_LOCK_RETRIES):
         try:
-            return call(*args, **kwargs)
-        except Exception as exc:  # MlflowException wraps the OperationalError
+            with _store(uri):
+                return call(*args, **kwargs)
+        except TrackingError as exc:  # MlflowException wraps the OperationalError
             if "database is locked" not in str(exc) or attempt == _LOCK_RETRIES - 1:
                 raise
             time.sleep(0.2 * 2 ** attempt)
@@ -75,8 +133,8 @@ def _sigterm_raises():
 class CellRun:
     """The child run of one cell and seed, handed out by `Tracker.cell`."""
 
-    def __init__(self, client, run_id: str):
-        self._client, self.run_id = client, run_id
+    def __init__(self, client, run_id: str, uri: str):
+        self._client, self.run_id, self.uri = client, run_id, uri
 
     def log_metrics(self, metrics: dict[str, float], step: int = 0) -> None:
         """Metrics named `<target>/<subset>/<metric>`; None counts as NaN (a subset with no samples)."""
@@ -84,26 +142,27 @@ class CellRun:
         now = int(time.time() * 1000)
         items = [Metric(k, float("nan") if v is None else float(v), now, step) for k, v in metrics.items()]
         for i in range(0, len(items), 1000):
-            _retry(self._client.log_batch, self.run_id, metrics=items[i:i + 1000])
+            _retry(self.uri, self._client.log_batch, self.run_id, metrics=items[i:i + 1000])
 
     def set_tags(self, tags: dict) -> None:
         from mlflow.entities import RunTag
         items = [RunTag(k, v) for k, v in clean_tags(tags).items()]
         for i in range(0, len(items), _BATCH):
-            _retry(self._client.log_batch, self.run_id, tags=items[i:i + _BATCH])
+            _retry(self.uri, self._client.log_batch, self.run_id, tags=items[i:i + _BATCH])
 
     def log_params(self, params: dict) -> None:
         """A resolved config, flattened to dotted keys (MLflow params cannot change once logged)."""
         from mlflow.entities import Param
         items = [Param(k, v) for k, v in flatten_params(params).items()]
         for i in range(0, len(items), _BATCH):
-            _retry(self._client.log_batch, self.run_id, params=items[i:i + _BATCH])
+            _retry(self.uri, self._client.log_batch, self.run_id, params=items[i:i + _BATCH])
 
     def log_artifact(self, path: str | Path, artifact_path: str | None = None) -> None:
         """Copy a small file (metrics JSON, a figure) into the run's artefacts."""
         if not Path(path).is_file():
             raise SelfdError(f"{path}: artefact to log does not exist")
-        self._client.log_artifact(self.run_id, str(path), artifact_path)
+        with _store(self.uri):
+            self._client.log_artifact(self.run_id, str(path), artifact_path)
 
 
 class Tracker:
@@ -114,7 +173,9 @@ class Tracker:
             raise SelfdError("Tracker: an experiment name is required (e.g. selfd/architecture)")
         self.uri, self.experiment = uri, experiment
         self._pid, self._conn = None, None
-        self.experiment_id = self._ensure_experiment()
+        check_database(uri)
+        with _store(uri):
+            self.experiment_id = self._ensure_experiment()
 
     def __getstate__(self):
         return {"uri": self.uri, "experiment": self.experiment, "experiment_id": self.experiment_id}
@@ -135,7 +196,7 @@ class Tracker:
             db = sqlite_path(self.uri)
             where = str(db.parent / "mlartifacts" / self.experiment.replace("/", "_")) if db else None
             try:
-                return _retry(self.client.create_experiment, self.experiment, artifact_location=where)
+                return _retry(self.uri, self.client.create_experiment, self.experiment, artifact_location=where)
             except Exception:  # another process created it first
                 found = self.client.get_experiment_by_name(self.experiment)
                 if found is None:
@@ -146,11 +207,12 @@ class Tracker:
 
     def _default_tags(self, tags: dict | None) -> dict:
         commit = git_commit()
-        return {"git_commit": commit, "mlflow.source.git.commit": commit, **(tags or {})}
+        return {"git_commit": commit, "mlflow.source.git.commit": commit, PID_TAG: os.getpid(),
+                HOST_TAG: socket.gethostname(), PROCESS_TAG: _PROCESS, **(tags or {})}
 
     def start_sweep(self, name: str, tags: dict | None = None) -> str:
         """Open the parent run of one sweep invocation; returns its run id."""
-        run = _retry(self.client.create_run, self.experiment_id, run_name=name,
+        run = _retry(self.uri, self.client.create_run, self.experiment_id, run_name=name,
                      tags=clean_tags(self._default_tags(tags)))
         return run.info.run_id
 
@@ -159,8 +221,29 @@ class Tracker:
         if status not in END_STATUSES:
             raise SelfdError(f"end_sweep status {status!r}: expected one of {', '.join(END_STATUSES)}")
         for run in self._search(f"tags.`{PARENT_TAG}` = '{parent_run_id}' AND attributes.status = 'RUNNING'"):
-            _retry(self.client.set_terminated, run.info.run_id, "KILLED")
-        _retry(self.client.set_terminated, parent_run_id, status)
+            _retry(self.uri, self.client.set_terminated, run.info.run_id, "KILLED")
+        _retry(self.uri, self.client.set_terminated, parent_run_id, status)
+
+    def end_dead_runs(self) -> int:
+        """Mark KILLED every RUNNING run of this host whose process is gone (a SIGKILLed or
+        crashed sweep), children of such a parent too; returns how many runs that ended."""
+        dead = [r for r in self._search(f"attributes.status = 'RUNNING' AND tags.`{HOST_TAG}` = "
+                                        f"'{socket.gethostname()}'") if self._owner_gone(r)]
+        for run in dead:
+            if PARENT_TAG in run.data.tags:
+                _retry(self.uri, self.client.set_terminated, run.info.run_id, "KILLED")
+            else:  # also its RUNNING children that carry no pid (logged before these tags)
+                self.end_sweep(run.info.run_id, "KILLED")
+        return len(dead)
+
+    @staticmethod
+    def _owner_gone(run) -> bool:
+        pid = run.data.tags.get(PID_TAG, "")
+        if not pid.isdigit():
+            return False
+        if int(pid) == os.getpid():  # this process's own run, or a dead namesake's (pids repeat)
+            return run.data.tags.get(PROCESS_TAG) != _PROCESS
+        return not pid_alive(int(pid))
 
     @contextlib.contextmanager
     def sweep(self, name: str, tags: dict | None = None):
@@ -182,9 +265,9 @@ class Tracker:
         exception, KILLED on KeyboardInterrupt or SIGTERM (the exception is re-raised)."""
         child_tags = self._default_tags(tags)
         child_tags[PARENT_TAG] = parent_run_id
-        created = _retry(self.client.create_run, self.experiment_id, run_name=run_name,
+        created = _retry(self.uri, self.client.create_run, self.experiment_id, run_name=run_name,
                          tags=clean_tags(child_tags))
-        run = CellRun(self.client, created.info.run_id)
+        run = CellRun(self.client, created.info.run_id, self.uri)
         status = "KILLED"
         try:
             with _sigterm_raises():
@@ -196,13 +279,14 @@ class Tracker:
             run.set_tags({"error": clip(f"{type(exc).__name__}: {exc}", MAX_TAG_VALUE)})
             raise
         finally:
-            _retry(self.client.set_terminated, run.run_id, status)
+            _retry(self.uri, self.client.set_terminated, run.run_id, status)
 
     def _search(self, filter_string: str, max_results: int | None = None) -> list:
         runs, token = [], None
         while True:
-            page = self.client.search_runs([self.experiment_id], filter_string,
-                                           max_results=max_results or 1000, page_token=token)
+            with _store(self.uri):
+                page = self.client.search_runs([self.experiment_id], filter_string,
+                                               max_results=max_results or 1000, page_token=token)
             runs.extend(page)
             token = page.token
             if not token or (max_results and len(runs) >= max_results):

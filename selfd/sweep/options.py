@@ -1,0 +1,80 @@
+"""Typed options: a cell's counts and the options the stages turn into dataclasses, checked
+when the cells are expanded, so `seeds=abc` or `train.lr=abc` is one line before any stage
+runs or MLflow gets a run (not a TypeError in cells.py or a FAILED cell from a worker)."""
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+
+from selfd.models.planner import PlannerConfig
+from selfd.sweep.config import ConfigError
+from selfd.train.fixmatch import FixMatchConfig
+from selfd.train.loop import TrainConfig
+from selfd.train.losses import LossConfig
+
+# config section -> the dataclasses its keys are fields of (conf/train holds the loss's too)
+SECTIONS = {"train": (TrainConfig, LossConfig), "model": (PlannerConfig,), "fixmatch": (FixMatchConfig,)}
+_NAMES = {bool: "true or false", int: "an integer", float: "a number", str: "a string", type(None): "null"}
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def check_counts(cfg: dict) -> None:
+    """seeds: how many seeds per cell (>= 1); seed: the first of them (>= 0)."""
+    if not _is_int(cfg["seeds"]) or cfg["seeds"] < 1:
+        raise ConfigError(f"seeds={cfg['seeds']}: must be a positive integer (seeds per cell)")
+    if not _is_int(cfg["seed"]) or cfg["seed"] < 0:
+        raise ConfigError(f"seed={cfg['seed']}: must be a non-negative integer (the first seed)")
+
+
+def _union(hint) -> bool:
+    return typing.get_origin(hint) in (typing.Union, types.UnionType)
+
+
+def _fits(value, hint) -> bool:
+    """Whether `value` (plain config data) can be the field of type `hint`; types the checks
+    here do not know (a Camera) are left to the stage."""
+    if _union(hint):
+        return any(_fits(value, a) for a in typing.get_args(hint))
+    if typing.get_origin(hint) is tuple:
+        args = [a for a in typing.get_args(hint) if a is not Ellipsis]
+        return isinstance(value, (list, tuple)) and all(_fits(v, args[min(i, len(args) - 1)])
+                                                        for i, v in enumerate(value))
+    if hint is int:
+        return _is_int(value)
+    if hint is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if hint in _NAMES:
+        return isinstance(value, hint)
+    return isinstance(value, dict) if dataclasses.is_dataclass(hint) else True
+
+
+def _name(hint) -> str:
+    if _union(hint):
+        return " or ".join(_name(a) for a in typing.get_args(hint))
+    if typing.get_origin(hint) is tuple:
+        return f"a list of {_name(typing.get_args(hint)[0]).removeprefix('an ').removeprefix('a ')}s"
+    return _NAMES.get(hint, getattr(hint, "__name__", str(hint)))
+
+
+def _check(values: dict, cls, prefix: str) -> None:
+    hints = typing.get_type_hints(cls)
+    for field in dataclasses.fields(cls):
+        if field.name not in values:
+            continue
+        value, hint, key = values[field.name], hints[field.name], f"{prefix}.{field.name}"
+        if not _fits(value, hint):
+            raise ConfigError(f"{key}={value!r}: expected {_name(hint)} ({cls.__name__}.{field.name})")
+        if dataclasses.is_dataclass(hint) and isinstance(value, dict):
+            _check(value, hint, key)
+
+
+def check_options(cfg: dict) -> None:
+    """A resolved config's counts and typed options; ConfigError naming the first bad one."""
+    check_counts(cfg)
+    for section, classes in SECTIONS.items():
+        for cls in classes:
+            _check(cfg.get(section) or {}, cls, section)
