@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from selfd.errors import SelfdError
-from selfd.evaluate.metrics import (ade, boxes_overlap, collides, evaluate_open_loop, fde, path_headings,
-                                    write_json)
+from selfd.evaluate.metrics import (ade, boxes_overlap, collides, evaluate_open_loop, fde, open_loop_tables,
+                                    path_headings, write_json)
 from selfd.evaluate.predict import predict
 from test_train import ToyDataset, ToyPlanner
 
@@ -119,6 +119,20 @@ def test_evaluate_open_loop_bad_subsets():
             evaluate_open_loop(pred, gt, agents, meta, {"bad": spec})
     with pytest.raises(SelfdError):
         evaluate_open_loop(pred, gt, agents[:3], meta)
+
+
+def test_per_scene_tables_weight_back_to_the_subset():
+    pred, gt, agents, meta = _four_samples()
+    meta = meta.assign(scene=[7, 7, 9, 9])   # ids become strings; scene 7 is day + night
+    overall, scenes = open_loop_tables(pred, gt, agents, meta, {"night": "time_of_day==night"})
+    assert overall == evaluate_open_loop(pred, gt, agents, meta, {"night": "time_of_day==night"})
+    for subset, table in scenes.items():
+        assert sum(s["n"] for s in table.values()) == overall[subset]["n"]
+        mean = sum(s["n"] * s["ade"] for s in table.values()) / overall[subset]["n"]
+        assert mean == pytest.approx(overall[subset]["ade"])
+    assert sorted(scenes["all"]) == ["7", "9"] and scenes["night"]["7"]["n"] == 1
+    assert scenes["all"]["7"]["coll"] == 100.0 and scenes["all"]["9"]["coll"] == 0.0  # sample 1 has no boxes
+    assert open_loop_tables(pred, gt, agents, meta.drop(columns="scene"))[1] == {}
 
 
 def test_write_json_is_strict_and_atomic(tmp_path):

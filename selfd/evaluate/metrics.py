@@ -122,13 +122,12 @@ def _summary(dist: np.ndarray, hits: np.ndarray, known: np.ndarray, mask: np.nda
     }
 
 
-def evaluate_open_loop(pred, gt, agents_list, meta: pd.DataFrame | None = None,
-                       subsets: dict | None = None) -> dict[str, dict[str, float]]:
-    """{subset: {"ade", "fde", "coll" (% of plans that collide), "n"}}, with "all" always.
+def open_loop_tables(pred, gt, agents_list, meta: pd.DataFrame | None = None,
+                     subsets: dict | None = None) -> tuple[dict, dict]:
+    """(evaluate_open_loop's {subset: summary}, {subset: {scene: summary of that scene's frames}}).
 
-    pred, gt: (N, K, 2). agents_list: N entries, each (K, M, 5) or None (no boxes known: the
-    sample counts for ADE/FDE but not in coll's denominator; coll is NaN if no sample has boxes).
-    subsets: name -> boolean mask (N,), (column, value) or "column==value" on `meta`'s rows.
+    Scenes are `meta`'s "scene" column (none without one); a scene with no frame in a subset is
+    left out of it. Frames within a scene are correlated: claims resample scenes, not frames.
     """
     dist = _distances(pred, gt)
     n = len(dist)
@@ -139,7 +138,21 @@ def evaluate_open_loop(pred, gt, agents_list, meta: pd.DataFrame | None = None,
     hits = np.array([collides(p, a) for p, a in zip(np.asarray(pred), agents_list)], dtype=bool)
     masks = {"all": np.ones(n, dtype=bool)}
     masks.update({name: _subset_mask(name, spec, meta, n) for name, spec in (subsets or {}).items()})
-    return {name: _summary(dist, hits, known, mask) for name, mask in masks.items()}
+    scene = meta["scene"].astype(str).to_numpy() if meta is not None and "scene" in meta else None
+    by_scene = {name: {s: _summary(dist, hits, known, mask & (scene == s)) for s in sorted(set(scene[mask]))}
+                for name, mask in masks.items()} if scene is not None else {}
+    return {name: _summary(dist, hits, known, mask) for name, mask in masks.items()}, by_scene
+
+
+def evaluate_open_loop(pred, gt, agents_list, meta: pd.DataFrame | None = None,
+                       subsets: dict | None = None) -> dict[str, dict[str, float]]:
+    """{subset: {"ade", "fde", "coll" (% of plans that collide), "n"}}, with "all" always.
+
+    pred, gt: (N, K, 2). agents_list: N entries, each (K, M, 5) or None (no boxes known: the
+    sample counts for ADE/FDE but not in coll's denominator; coll is NaN if no sample has boxes).
+    subsets: name -> boolean mask (N,), (column, value) or "column==value" on `meta`'s rows.
+    """
+    return open_loop_tables(pred, gt, agents_list, meta, subsets)[0]
 
 
 def _plain(obj):

@@ -8,6 +8,7 @@ lines, as they were.
 """
 from __future__ import annotations
 
+from itertools import groupby
 from pathlib import Path
 
 import pandas as pd
@@ -15,7 +16,7 @@ import pandas as pd
 from selfd.atomic import atomic_write
 
 from selfd.report.aggregate import resolve_variants
-from selfd.report.claims import CLAIMS, NOT_RUN, Claim, Verdict
+from selfd.report.claims import CLAIMS, NOT_RUN, Claim, Verdict, judge, resolution, table_groups
 from selfd.report.curves import plot_hours_curve
 from selfd.report.layouts import LAYOUTS
 from selfd.report.paper import load_paper
@@ -93,15 +94,17 @@ def table_figure(layout, uri: str, runs: pd.DataFrame, db_ids: set[str], out: Pa
 
 
 def evaluate_claims(reports: dict[str, TableReport], claims=CLAIMS) -> list[tuple[Claim, str, Verdict]]:
-    """(claim, "profile, data" or "", verdict) for each claim and each group its table has."""
+    """(claim, "profile, data" or "", verdict) for each claim and each group its table has, table
+    by table in the order of `claims`; a table's image gate gates its other claims (claims.judge)."""
     results = []
-    for claim in claims:
-        report = reports.get(claim.table)
+    for table in dict.fromkeys(c.table for c in claims):
+        mine = [c for c in claims if c.table == table]
+        report = reports.get(table)
         if report is None or not report.stats:
-            results.append((claim, "", Verdict(NOT_RUN, f"no runs of table {claim.table}")))
+            results += [(c, "", Verdict(NOT_RUN, f"no runs of table {table}")) for c in mine]
             continue
-        for (profile, data), stats in report.stats.items():
-            results.append((claim, f"{profile}, {data}", claim.check(stats)))
+        for group, data in table_groups(report):
+            results += [(c, group, v) for c, v in zip(mine, judge(mine, data))]
     return results
 
 
@@ -133,12 +136,17 @@ def index_text(source: str, reports: dict[str, TableReport], verdicts, figures: 
     if kept:
         lines += ["", "Kept from an earlier build (this one has no runs of their profile): "
                   + ", ".join(reports[n].layout.label for n in kept) + "."]
-    lines += ["", "## Claims", "", "Whether each of the paper's claims holds on these runs "
-              "(means over seeds ± std).", ""]
-    for claim, group, verdict in verdicts:
-        label = reports[claim.table].layout.label if claim.table in reports else claim.table
-        where = f" ({group})" if group else ""
-        lines.append(f"- {label}: {claim.text}: **{verdict.status}**{where}. {verdict.evidence}")
+    lines += ["", "## Claims", "", "Whether each of the paper's claims holds on these runs (means over seeds "
+              "± std; Δ: the effect with its 95 % interval, from a bootstrap over eval scenes matched by seed "
+              "and scene). It holds or does not hold when the interval lies on one side, else it is unresolved.", ""]
+    for table, rows in groupby(verdicts, key=lambda v: v[0].table):
+        report = reports.get(table)
+        label = report.layout.label if report else table
+        for claim, group, verdict in rows:
+            why, where = (f" ({verdict.reason})" if verdict.reason else ""), (f" ({group})" if group else "")
+            lines.append(f"- {label}: {claim.text}: **{verdict.status}**{why}{where}. {verdict.evidence}")
+        lines += [f"- {label}: smallest resolvable difference ({group}): {text}"
+                  for group, data in (table_groups(report) if report else []) if (text := resolution(table, data))]
     lines += [line for name in kept for line in kept[name][1:]]
     return "\n".join(lines)
 

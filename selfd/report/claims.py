@@ -1,203 +1,254 @@
-"""The paper's claims, checked on our runs. One Claim per entry in CLAIMS; checks are built
-from a few small factories and read the per-table stats (row, target, subset, metric, mean,
-std, n) of one profile and data family.
+"""The paper's claims, checked on our runs. One Claim per entry in CLAIMS, each worded as the
+paper states it (the comment above it cites where). A check reads one (profile, data) group of
+its table (selfd.report.paired.TableData) and gives a verdict with effect sizes and 95 %
+intervals: holds (the interval is on the claimed side), does not hold (on the other side),
+unresolved (it straddles), or not run yet. On the paper's own numbers (exact, no interval)
+the comparison is of the points.
+
+Image gate: Tables 1 and 2 open with a precondition, that the planner's source-val ADE is at
+most GATE_FACTOR × the blind control's (speed and command, no image). Until it holds, the
+table's other verdicts are unresolved: a planner that does not use the image cannot show
+what web images add.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import statistics
+from dataclasses import dataclass, replace
 from typing import Callable
 
-import pandas as pd
+from selfd.report.intervals import decide, gain
+from selfd.report.layouts import METRIC_LABELS, better_sign, column_label
+from selfd.report.paired import TableData, compare, describe, name, stat, table_data
 
-from selfd.report.layouts import DATASET_LABELS, METRIC_LABELS, better_sign, column_label
-
-HOLDS, FAILS, NOT_RUN = "holds", "does not hold", "not run yet"
+HOLDS, FAILS, UNRESOLVED, NOT_RUN = "holds", "does not hold", "unresolved", "not run yet"
+STATUS = {1: HOLDS, -1: FAILS, 0: UNRESOLVED}
 TARGETS = ("nuscenes_singapore", "argoverse", "waymo")  # the paper's targets for an nS-Boston source
+SOURCE, BLIND = "nuscenes_boston", "blind"
+GATE_FACTOR = 0.8       # issue 11: the planner must beat the blind control by 20 %
+NO_GAIN_MARGIN = 0.05   # ours (the paper gives none): a relative gain below 5 % is "no benefit"
+# each table's baseline row (hours: the fewest hours) and the subset its claims are about
+BASELINES = {"architecture": ("bev_command_speed", "all"), "pseudo_labeling": ("bev_planner", "all"),
+             "harsh": ("bev_planner", "night"), "iterations": ("bev_planner", "all"), "hours": (min, "all")}
 
 
 @dataclass(frozen=True)
 class Verdict:
-    status: str      # HOLDS | FAILS | NOT_RUN
+    status: str
     evidence: str
+    reason: str = ""   # why a verdict the numbers would decide is unresolved (the image gate)
 
 
 @dataclass(frozen=True)
 class Claim:
     table: str
     text: str
-    check: Callable[[pd.DataFrame], Verdict]
-
-
-def _stat(df: pd.DataFrame, row, metric: str, target: str, subset: str = "all"):
-    hit = df[(df["row"] == row) & (df["target"] == target) & (df["subset"] == subset)
-             & (df["metric"] == metric)]
-    return None if hit.empty else tuple(hit.iloc[0][["mean", "std", "n"]])
-
-
-def _has_std(stat) -> bool:
-    return stat[2] > 1 and not math.isnan(stat[1])
-
-
-def _show(name, stat) -> str:
-    return f"{name} {stat[0]:.2f}" + (f" ± {stat[1]:.2f}" if _has_std(stat) else "")
-
-
-def _noise(a, b) -> str:
-    """Say so when two means are closer than the seeds' spread."""
-    spread = max((s[1] for s in (a, b) if _has_std(s)), default=None)
-    return " (within one std over seeds)" if spread is not None and abs(a[0] - b[0]) <= spread else ""
+    check: Callable[[TableData], Verdict]
+    gate: bool = False   # a precondition: the table's other verdicts stand only while it holds
 
 
 def _missing(rows, what: str) -> Verdict:
     return Verdict(NOT_RUN, f"missing {what}: {', '.join(map(str, rows))}")
 
 
-def better(a: str, b: str, metric: str = "ade", target: str = "nuscenes_singapore",
-           subset: str = "all") -> Callable[[pd.DataFrame], Verdict]:
+def _combine(verdicts: list[Verdict]) -> Verdict:
+    """All hold -> holds; any does not hold -> does not hold; else unresolved."""
+    statuses = {v.status for v in verdicts}
+    status = FAILS if FAILS in statuses else HOLDS if statuses == {HOLDS} else UNRESOLVED
+    return Verdict(status, "; ".join(v.evidence for v in verdicts))
+
+
+def _gain_verdict(data: TableData, a: tuple, b: tuple, subset: str, metric: str,
+                  threshold: float = 0.0, relative: bool = False) -> Verdict | None:
+    """Cell a better than cell b (by more than `threshold`, relative: as a fraction of b)."""
+    c = compare(data, a, b, subset, metric)
+    if c is None:
+        return None
+    g = gain(c.interval, better_sign(metric))
+    bounds = (g.rel_lo, g.rel_hi) if relative else (g.lo, g.hi)
+    return Verdict(STATUS[decide(*bounds, threshold)], describe(c))
+
+
+def _targets(data: TableData, rows, metric: str, subset: str) -> list[str]:
+    df = data.stats
+    picked = df[(df["metric"] == metric) & (df["subset"] == subset)]
+    return sorted(set.intersection(*(set(picked[picked["row"] == r]["target"]) for r in rows)))
+
+
+def better(a, b, metric: str = "ade", target: str = "nuscenes_singapore",
+           subset: str = "all") -> Callable[[TableData], Verdict]:
     """Row a is better than row b on one column."""
-    def check(df):
-        sa, sb = _stat(df, a, metric, target, subset), _stat(df, b, metric, target, subset)
-        if sa is None or sb is None:
-            return _missing([r for r, s in ((a, sa), (b, sb)) if s is None], "rows")
-        holds = better_sign(metric) * (sa[0] - sb[0]) > 0
-        where = column_label((target, subset, metric))
-        evidence = f"{where}: {_show(a, sa)} vs {_show(b, sb)}{_noise(sa, sb)}"
-        return Verdict(HOLDS if holds else FAILS, evidence)
+    def check(data):
+        return _gain_verdict(data, (a, target), (b, target), subset, metric) or _missing([a, b], "rows")
     return check
 
 
-def best_of(row: str, prefix: str, metric: str = "ade", target: str = "nuscenes_singapore",
-            subset: str = "all", worst: bool = False) -> Callable[[pd.DataFrame], Verdict]:
-    """Row is the best (worst=True: the worst) of the rows whose name starts with prefix."""
-    def check(df):
-        rows = sorted({r for r in df["row"] if str(r).startswith(prefix)})
-        stats = {r: s for r in rows if (s := _stat(df, r, metric, target, subset)) is not None}
-        if row not in stats or len(stats) < 2:
-            return _missing([row] if row not in stats else [f"other {prefix}* rows"], "rows")
-        sign = better_sign(metric) * (-1 if worst else 1)
-        holds = all(sign * (stats[row][0] - s[0]) > 0 for r, s in stats.items() if r != row)
-        ranked = sorted(stats.items(), key=lambda kv: -sign * kv[1][0])
-        shown = "; ".join(_show(r, s) for r, s in ranked)
-        return Verdict(HOLDS if holds else FAILS, f"{column_label((target, subset, metric))}: {shown}")
+def better_on_every_target(a, b, metrics: tuple[str, ...] = ("ade",), subset: str = "all",
+                           targets: tuple[str, ...] = ()) -> Callable[[TableData], Verdict]:
+    """Row a is better than row b on each metric of each of `targets` (default: every target
+    both have) where both have that metric."""
+    def check(data):
+        parts = [v for m in metrics for t in _targets(data, (a, b), m, subset) if not targets or t in targets
+                 if (v := _gain_verdict(data, (a, t), (b, t), subset, m)) is not None]
+        return _combine(parts) if parts else _missing([a, b], f"rows (on a common target, {subset})")
     return check
 
 
-def better_on_every_target(a: str, b: str, metric: str = "ade", subset: str = "all",
-                           targets: tuple[str, ...] = ()) -> Callable[[pd.DataFrame], Verdict]:
-    """Row a is better than row b on each of `targets` (default: every target both have)."""
-    def check(df):
-        names = sorted(set(targets) & set(_targets(df, (a, b), metric, subset)) if targets
-                       else _targets(df, (a, b), metric, subset))
-        if not names:
-            return _missing([a, b], "rows (on a common target)")
-        verdicts = [better(a, b, metric, t, subset)(df) for t in names]
-        holds = all(v.status == HOLDS for v in verdicts)
-        return Verdict(HOLDS if holds else FAILS, "; ".join(v.evidence for v in verdicts))
+def best_of(row: str, prefix: str, metric: str = "ade", targets: tuple[str, ...] = ("nuscenes_singapore",),
+            worst: bool = False) -> Callable[[TableData], Verdict]:
+    """Row beats (worst=True: loses to) every other row whose name starts with prefix, on each target."""
+    def check(data):
+        others = sorted({r for r in data.stats["row"] if str(r).startswith(prefix)} - {row})
+        parts = [v for t in targets for o in others
+                 if (v := _gain_verdict(data, *(((o, t), (row, t)) if worst else ((row, t), (o, t))),
+                                        "all", metric)) is not None]
+        return _combine(parts) if parts else _missing([row, f"other {prefix}* rows"], "rows")
     return check
 
 
 def domain_shift(row: str, source: str, targets: tuple[str, ...], metric: str = "ade",
-                 subset: str = "all") -> Callable[[pd.DataFrame], Verdict]:
-    """Row's error on each target exceeds its error on its own source's held-out split."""
-    def check(df):
-        home = _stat(df, row, metric, source, subset)
-        away = {t: s for t in targets if (s := _stat(df, row, metric, t, subset)) is not None}
-        if home is None or not away:
-            return _missing([row], f"evaluations on {source} and the targets")
-        sign = better_sign(metric)
-        holds = all(sign * (home[0] - s[0]) > 0 for s in away.values())
-        shown = "; ".join(_show(column_label((t, subset, metric)), s) for t, s in away.items())
-        return Verdict(HOLDS if holds else FAILS,
-                       f"{row}: {_show(column_label((source, subset, metric)), home)} (own source) vs {shown}")
+                 subset: str = "all") -> Callable[[TableData], Verdict]:
+    """Row's error on its own source's held-out split is lower than on each target (unpaired scenes)."""
+    def check(data):
+        parts = [v for t in targets if (v := _gain_verdict(data, (row, source), (row, t), subset, metric))]
+        return _combine(parts) if parts else _missing([row], f"evaluations on {source} and the targets")
     return check
 
 
-def _targets(df: pd.DataFrame, rows, metric: str, subset: str) -> list[str]:
-    picked = df[(df["metric"] == metric) & (df["subset"] == subset)]
-    common = set.intersection(*(set(picked[picked["row"] == r]["target"]) for r in rows))
-    return sorted(common)
+def no_clear_gain(a, b, margin: float = NO_GAIN_MARGIN, metric: str = "ade", subset: str = "all",
+                  targets: tuple[str, ...] = ()) -> Callable[[TableData], Verdict]:
+    """Row a is not better than row b by `margin` (relative) or more on any target: holds when
+    every interval of a's relative gain lies below the margin, does not hold when one lies above."""
+    flip = {HOLDS: FAILS, FAILS: HOLDS, UNRESOLVED: UNRESOLVED}  # a clear gain refutes the claim
 
-
-def no_clear_gain(a: str, b: str, metric: str = "ade", subset: str = "all",
-                  targets: tuple[str, ...] = ()) -> Callable[[pd.DataFrame], Verdict]:
-    """Row a is not clearly better than row b: on no target better by more than the seeds' std
-    (with one seed, by more than 2 %)."""
-    def check(df):
-        names = list(targets) or _targets(df, (a, b), metric, subset)
-        stats = {t: (_stat(df, a, metric, t, subset), _stat(df, b, metric, t, subset)) for t in names}
-        stats = {t: v for t, v in stats.items() if None not in v}
-        if not stats:
-            return _missing([a, b], "rows (on a common target)")
-        clear = []
-        for sa, sb in stats.values():
-            gain = better_sign(metric) * (sa[0] - sb[0])
-            margin = max((s[1] for s in (sa, sb) if _has_std(s)), default=0.02 * abs(sb[0]))
-            clear.append(gain > margin)
-        evidence = "; ".join(f"{column_label((t, subset, metric))}: {_show(a, sa)} vs {_show(b, sb)}"
-                             for t, (sa, sb) in stats.items())
-        return Verdict(FAILS if any(clear) else HOLDS, evidence)
+    def check(data):
+        parts = [replace(v, status=flip[v.status]) for t in (targets or _targets(data, (a, b), metric, subset))
+                 if (v := _gain_verdict(data, (a, t), (b, t), subset, metric, margin, relative=True))]
+        return _combine(parts) if parts else _missing([a, b], "rows (on a common target)")
     return check
 
 
-def largest_gain_at(a: str, b: str, subset: str, metric: str = "ade") -> Callable[[pd.DataFrame], Verdict]:
-    """Row a's relative gain over row b is larger on `subset` than on all samples, on every
-    target that has the subset."""
-    def check(df):
-        names = _targets(df, (a, b), metric, subset)
-        parts, holds = [], True
-        for t in names:
-            cut = [_stat(df, r, metric, t, s) for s in (subset, "all") for r in (a, b)]
-            if None in cut:
-                continue
-            gains = [better_sign(metric) * (x[0] - y[0]) / abs(y[0]) for x, y in ((cut[0], cut[1]), (cut[2], cut[3]))]
-            holds &= gains[0] > gains[1]
-            parts.append(f"{DATASET_LABELS.get(t, t)}: gain {100 * gains[0]:+.0f} % {subset} vs "
-                         f"{100 * gains[1]:+.0f} % all")
-        if not parts:
-            return _missing([a, b], f"rows with a {subset} subset")
-        return Verdict(HOLDS if holds else FAILS, "; ".join(parts))
+def image_gate(row: str, source: str = SOURCE, factor: float = GATE_FACTOR) -> Callable[[TableData], Verdict]:
+    """Row's ADE on the source's val split is at most `factor` × the blind control's."""
+    def check(data):
+        v = _gain_verdict(data, (row, source), (BLIND, source), "all", "ade", 1 - factor, relative=True)
+        if v is not None:
+            need = f"needs at most {factor:g} × {BLIND}, a Δ of −{1 - factor:.0%}"
+            return replace(v, evidence=f"{v.evidence}; {need}")
+        return _missing([r for r in (row, BLIND) if r not in set(data.stats["row"])] or [row, BLIND],
+                             f"rows on {source}")
     return check
 
 
-def falls_with_hours(metric: str = "ade", subset: str = "all") -> Callable[[pd.DataFrame], Verdict]:
-    """On every target, the error falls at each step up in hours (rows are hours)."""
-    def check(df):
-        picked = df[(df["metric"] == metric) & (df["subset"] == subset)]
-        curves = {t: g.sort_values("row") for t, g in picked.groupby("target") if len(g) >= 2}
-        if not curves:
+def more_hours_help(metric: str = "ade") -> Callable[[TableData], Verdict]:
+    """The most hours of web video beat the fewest on every target (rows are hours)."""
+    def check(data):
+        hours = sorted(set(data.stats["row"]))
+        if len(hours) < 2:
             return _missing(["two or more hours values"], "runs")
-        parts, holds = [], True
-        for target, curve in curves.items():
-            holds &= bool((curve["mean"].diff().dropna() < 0).all())
-            steps = " → ".join(_show(f"{h:g} h", (m, s, n)) for h, m, s, n in
-                               curve[["row", "mean", "std", "n"]].itertuples(index=False))
-            parts.append(f"{column_label((target, subset, metric))}: {steps}")
-        return Verdict(HOLDS if holds else FAILS, "; ".join(parts))
+        return better_on_every_target(hours[-1], hours[0], (metric,))(data)
     return check
 
 
+def judge(claims: list[Claim], data: TableData) -> list[Verdict]:
+    """Each claim's verdict on one group of its table, gated by the table's gate claims (the
+    paper's numbers have no blind row and are never gated)."""
+    verdicts = [c.check(data) for c in claims]
+    gates = [(c, v) for c, v in zip(claims, verdicts) if c.gate and v.status != HOLDS]
+    if not gates or data.long is None:
+        return verdicts
+    word = {FAILS: "fails", UNRESOLVED: "unresolved", NOT_RUN: "not run"}
+    reason = "; ".join(f"image gate {word[v.status]}: {v.evidence}" for _, v in gates)
+    return [v if c.gate or v.status == NOT_RUN else replace(v, status=UNRESOLVED, reason=reason)
+            for c, v in zip(claims, verdicts)]
+
+
+def table_groups(report) -> list[tuple[str, TableData]]:
+    """("profile, data", TableData) of each group of a TableReport."""
+    return [(f"{p}, {d}", table_data(report.layout, stats, report.group_runs[(p, d)]))
+            for (p, d), stats in report.stats.items()]
+
+
+def resolution(table: str, data: TableData, metric: str = "ade") -> str | None:
+    """The smallest difference a group can resolve, per target: half the width of the 95 %
+    interval of a paired difference between the table's baseline and another row (≈ 2 × its
+    standard error; the median over rows)."""
+    if table not in BASELINES or data.long is None:
+        return None
+    rows, (base, subset) = set(data.stats["row"]), BASELINES[table]
+    base = base(rows) if callable(base) and rows else base
+    parts = []
+    for t in _targets(data, (base,), metric, subset) if base in rows else []:
+        found = [c for r in sorted(rows - {base}, key=str) if (c := compare(data, (base, t), (r, t), subset, metric))]
+        halves = [(c.interval.hi - c.interval.lo) / 2 for c in found if not math.isnan(c.interval.lo)]
+        where = column_label((t, subset, metric))
+        if halves:
+            half, mean = statistics.median(halves), stat(data.stats, base, metric, t, subset)[0]
+            parts.append(f"{where} {half:.2f} m ({100 * half / mean:.0f} %; {found[0].note})")
+        else:
+            parts.append(f"{where} unknown ({found[0].note if found else 'no other row'})")
+    return ("; ".join(parts) + f" (half the 95 % interval of a paired difference between {name(base)} and "
+            "another row, ≈ 2 SE; median over rows)") if parts else None
+
+
+ADE = METRIC_LABELS["ade"]
 CLAIMS = [
-    Claim("architecture", "Speed + command has the lowest ADE of the BEV rows",
-          best_of("bev_command_speed", "bev_")),
-    Claim("architecture", "The learned BEV planner (bev_command_speed) beats the CIL baseline",
+    Claim("architecture", f"Image gate: the BEV planner's (bev_command_speed) source-val {ADE} is at most "
+          f"{GATE_FACTOR:g} × the blind control's (speed and command, no image)",
+          image_gate("bev_command_speed"), gate=True),
+    # Sec. 4.2: "Our proposed BEV planner with both speed and conditional command input gives the
+    # best ADE performance on nS-Singapore" (Table 1; Fig. 8's single branch, 1.21, included).
+    Claim("architecture", "The BEV planner with speed and command has the lowest nS-Singapore ADE of the BEV "
+          "planners", best_of("bev_command_speed", "bev_")),
+    # Sec. 4.2: "Our proposed BEV planner achieves a 1.14 ADE (a nearly 40% reduction in error
+    # compared to CIL)" (Table 1: 1.14 vs 1.86).
+    Claim("architecture", "The BEV planner (bev_command_speed) beats the CIL baseline on nS-Singapore",
           better("bev_command_speed", "cil_baseline")),
-    Claim("architecture", "Multi-branch beats single-branch",
+    # Fig. 8 caption: "A multi-branch projection model (c) provides the best results with 1.14 ADE
+    # on NS-Singapore in contrast to ... 1.21 ADE for (b)", the single learned branch.
+    Claim("architecture", "Multi-branch beats single-branch on nS-Singapore",
           better("bev_command_speed", "bev_single_branch")),
-    Claim("architecture", "Dropping speed (bev_command) hurts more than dropping command (bev_speed)",
+    # Sec. 4.2: "we find the speed measurements to be critical to BEV waypoint prediction"
+    # (Table 1: speed only 1.33, command only 4.64).
+    Claim("architecture", "Speed is critical: the BEV planner with speed only beats it with command only",
           better("bev_speed", "bev_command")),
+    Claim("pseudo_labeling", f"Image gate: the baseline's (bev_planner) source-val {ADE} is at most "
+          f"{GATE_FACTOR:g} × the blind control's (speed and command, no image)",
+          image_gate("bev_planner"), gate=True),
+    # Sec. 4.1: the nS-Boston -> nS-Singapore split "is challenging due to the significant domain
+    # shift" (the paper prints no source-val numbers: a precondition of our runs).
     Claim("pseudo_labeling", "The domain shift is real: the baseline's error on every target exceeds its "
-          "error on its own source's held-out split", domain_shift("bev_planner", "nuscenes_boston", TARGETS)),
-    Claim("pseudo_labeling", "Fine-tuned what-if-uniform beats the baseline on every target",
-          better_on_every_target("finetuned_whatif_uniform", "bev_planner", targets=TARGETS)),
-    Claim("pseudo_labeling", "Self-training without what-if (fine-tuned no_whatif) gives no clear gain "
-          "over the baseline", no_clear_gain("finetuned_no_whatif", "bev_planner",
-                                             targets=TARGETS)),
-    Claim("pseudo_labeling", "VO pre-training is the worst pre-trained row",
-          best_of("pretrained_vo", "pretrained_", worst=True)),
-    Claim("harsh", "SelfD's (fine-tuned) gain over the baseline is largest at night",
-          largest_gain_at("finetuned", "bev_planner", "night")),
-    Claim("iterations", "A second iteration adds nothing (iter2 fine-tuned not clearly better than iter1)",
-          no_clear_gain("iter2_finetuned", "iter1_finetuned")),
-    Claim("hours", f"{METRIC_LABELS['ade']} falls with hours of pseudo-labeled video", falls_with_hours()),
+          "error on its own source's held-out split", domain_shift("bev_planner", SOURCE, TARGETS)),
+    # Sec. 4.2: "pre-training over the pseudo-labeled YouTube data and fine-tuning on the clean
+    # dataset consistently improves ADE, FDE, and collision metrics across evaluation settings".
+    Claim("pseudo_labeling", "Fine-tuned SelfD (what-if uniform) improves ADE, FDE and Coll. over the baseline "
+          "on every target", better_on_every_target("finetuned_whatif_uniform", "bev_planner",
+                                                    ("ade", "fde", "coll"), targets=TARGETS)),
+    # Table 2 caption: "We find uniform sampling to work best"; Sec. 4.2: "our pre-training
+    # pipeline [improves] over mixing-based approaches" (FixMatch); Table 2 marks it best.
+    Claim("pseudo_labeling", "Fine-tuned what-if-uniform has the lowest ADE of the fine-tuned rows on every target",
+          best_of("finetuned_whatif_uniform", "finetuned_", targets=TARGETS)),
+    # Sec. 4.3: self-training without what-if "results in worse performance compared to the
+    # baseline BEV planning model, e.g., 1.18 vs. 1.14 ADE and 2.23 vs. 2.16 FDE" (nS-Singapore).
+    Claim("pseudo_labeling", "Self-training without what-if (fine-tuned no_whatif) is worse than the baseline "
+          "on nS-Singapore ADE and FDE", better_on_every_target("bev_planner", "finetuned_no_whatif",
+                                                               ("ade", "fde"), targets=("nuscenes_singapore",))),
+    # Sec. 4.2: a VO teacher "results in reduced performance" (Table 2: pre-trained VO 4.63,
+    # 4.35, 5.16 ADE, the worst pre-trained row on every target).
+    Claim("pseudo_labeling", "Pre-training on VO pseudo-labels gives the worst pre-trained row on every target",
+          best_of("pretrained_vo", "pretrained_", targets=TARGETS, worst=True)),
+    # Sec. 4.3: "we find SelfD to efficiently reduce error on nighttime conditions" (Table 3;
+    # Argoverse Night left out: "very few samples ... results become less meaningful").
+    Claim("harsh", "Fine-tuned SelfD lowers the night ADE and FDE of the baseline on nS-Singapore and Waymo",
+          better_on_every_target("finetuned", "bev_planner", ("ade", "fde"), "night",
+                                 ("nuscenes_singapore", "waymo"))),
+    # Appendix, Additional Iterations: "we do not find benefits from such additional iterations
+    # ... no further gains are observed after an additional fine-tuning" (Table 6).
+    Claim("iterations", f"A second iteration brings no benefit: iter2 fine-tuned is not {NO_GAIN_MARGIN:.0%} or "
+          "more better than iter1 fine-tuned on any target",
+          no_clear_gain("iter2_finetuned", "iter1_finetuned", targets=TARGETS)),
+    # Sec. 4.5 (Fig. 7, a plot without printed numbers): the results "suggest further gains can
+    # be made with larger and more diverse pre-training datasets from the web".
+    Claim("hours", f"More pseudo-labeled web video lowers the {ADE}: the most hours beat the fewest on every target",
+          more_hours_help()),
 ]

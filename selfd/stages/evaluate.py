@@ -2,7 +2,9 @@
 
 Config: {"subsets": {name: "column==value"}} (condition subsets beside "all").
 Inputs: "checkpoint" (a train entry, or a blind one), "data" (a prepare entry). Output: metrics.json,
-{subset: {"ade", "fde", "coll", "n"}} as written by selfd.evaluate.metrics.write_json.
+{subset: {"ade", "fde", "coll", "n"}} as written by selfd.evaluate.metrics.write_json, and
+scenes.json, {subset: {scene id: the same over that scene's frames}} (the store's `scene`
+column), which the report's claims resample. Version 2: scenes.json (version 1 entries lack it).
 """
 from __future__ import annotations
 
@@ -15,18 +17,19 @@ from selfd.data.dataset import SampleDataset
 from selfd.data.schema import META_COLUMNS
 from selfd.data.store import Store
 from selfd.errors import SelfdError
-from selfd.evaluate.metrics import evaluate_open_loop, write_json
+from selfd.evaluate.metrics import open_loop_tables, write_json
 from selfd.evaluate.predict import predict
 from selfd.stages.blind import load_model
 from selfd.stages.prepare import open_store
 from selfd.stages.registry import StageContext, stage
 
-METRICS = "metrics.json"
+METRICS, SCENES = "metrics.json", "scenes.json"
 
 
-def evaluate_planner(model: torch.nn.Module, store: Store, subsets: dict[str, str],
-                     ctx: StageContext | None = None) -> dict[str, dict[str, float]]:
-    """ADE / FDE / collision rate of `model` on every labelled sample of `store`, per subset."""
+def score_planner(model: torch.nn.Module, store: Store, subsets: dict[str, str],
+                  ctx: StageContext | None = None) -> tuple[dict, dict]:
+    """ADE / FDE / collision rate of `model` on every labelled sample of `store`, per subset,
+    and per subset and scene (selfd.evaluate.metrics.open_loop_tables)."""
     ctx = ctx or StageContext()
     size = tuple(model.cfg.image_size)
     if (store.width, store.height) != size:
@@ -38,11 +41,18 @@ def evaluate_planner(model: torch.nn.Module, store: Store, subsets: dict[str, st
     pred = predict(model, SampleDataset(store, rows), ctx.eval_batch_size, ctx.device)
     meta = store.index.iloc[rows][list(META_COLUMNS)].reset_index(drop=True)
     agents = [store.agents(i) for i in rows]
-    return evaluate_open_loop(pred["waypoints"], store.waypoints[rows], agents, meta, subsets)
+    return open_loop_tables(pred["waypoints"], store.waypoints[rows], agents, meta, subsets)
 
 
-@stage("evaluate", version="1")
+def evaluate_planner(model: torch.nn.Module, store: Store, subsets: dict[str, str],
+                     ctx: StageContext | None = None) -> dict[str, dict[str, float]]:
+    """ADE / FDE / collision rate of `model` on every labelled sample of `store`, per subset."""
+    return score_planner(model, store, subsets, ctx)[0]
+
+
+@stage("evaluate", version="2")
 def evaluate_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
-    metrics = evaluate_planner(load_model(inputs["checkpoint"]), open_store(inputs["data"]),
-                               config["subsets"], ctx)
+    metrics, scenes = score_planner(load_model(inputs["checkpoint"]), open_store(inputs["data"]),
+                                    config["subsets"], ctx)
     write_json(metrics, out / METRICS)
+    write_json(scenes, out / SCENES)

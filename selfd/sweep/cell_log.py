@@ -8,6 +8,7 @@ from pathlib import Path
 
 from selfd.errors import SelfdError
 from selfd.stages import METRICS, Cache, Node
+from selfd.stages.evaluate import SCENES
 from selfd.sweep.cells import Cell
 from selfd.sweep.executors import describe
 
@@ -27,6 +28,17 @@ def cell_metrics(cell: Cell, cache: Cache) -> dict[str, float]:
                 metrics.update({f"{prefix}/{subset}/{name}": float(v) for name, v in values.items()
                                 if v is not None and math.isfinite(float(v))})
     return metrics
+
+
+def cell_scenes(cell: Cell, cache: Cache) -> dict:
+    """{prefix: <subset>: <scene>: metrics} from the scenes.json of the cell's metric stages that
+    write one (the evaluate stage), under the prefixes cell_metrics uses."""
+    scenes = {}
+    for prefix, nodes in cell.plan.metrics.items():
+        for node in nodes if isinstance(nodes, list) else [nodes]:
+            if (path := cache.path(node.ref) / SCENES).is_file():
+                scenes.setdefault(prefix, {}).update(json.loads(path.read_text()))
+    return scenes
 
 
 def _lookup(cfg: dict, dotted: str):
@@ -58,6 +70,9 @@ def log_cell(tracker, parent: str, cell: Cell, cache: Cache, error: str | None) 
                 path = Path(tmp) / f"{cell.row.replace('/', '_')}-seed{cell.seed}-metrics.json"
                 path.write_text(json.dumps(metrics, indent=2, sort_keys=True))
                 run.log_artifact(str(path))
+                if scenes := cell_scenes(cell, cache):  # per-scene values: the claims' intervals
+                    (path := Path(tmp) / SCENES).write_text(json.dumps(scenes, sort_keys=True))
+                    run.log_artifact(str(path))
             for node, name in cell.plan.artifacts:
                 run.log_artifact(str(cache.path(node.ref) / name))
     except CellFailed:

@@ -1,0 +1,130 @@
+"""A report table's numbers as claims read them, and the comparison of two of its cells.
+
+A cell is (row, target, subset, metric). Runs of the two rows are matched by seed and, where
+every matched run has per-scene values (the `scenes` column of the run table: {target:
+{subset: {scene: {metric, "n"}}}}), by scene, with at least MIN_SCENES scenes; otherwise over
+seeds only. See selfd.report.intervals for the statistics.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from selfd.report import intervals
+from selfd.report.aggregate import runs_to_long
+from selfd.report.layouts import Layout, column_label
+
+MIN_SCENES = 10  # fewer scenes than this: a bootstrap over them is overconfident; use the seeds
+
+
+@dataclass(frozen=True)
+class TableData:
+    """stats: summarize()'s (row, target, subset, metric, mean, std, n); long: runs_to_long()'s
+    per-run values, None for exact numbers (the paper's); scenes: run_id -> per-scene values."""
+    stats: pd.DataFrame
+    long: pd.DataFrame | None = None
+    scenes: dict = field(default_factory=dict)
+
+
+def table_data(layout: Layout, stats: pd.DataFrame, runs: pd.DataFrame) -> TableData:
+    scenes = runs["scenes"] if "scenes" in runs else [None] * len(runs)
+    return TableData(stats, runs_to_long(runs, layout),
+                     {r: s for r, s in zip(runs["run_id"], scenes) if isinstance(s, dict)})
+
+
+@dataclass(frozen=True)
+class Comparison:
+    a: str            # "<row> <mean> ± <std>" as shown
+    b: str
+    where: str        # the column, e.g. "nS-Singapore ADE"
+    interval: intervals.Interval
+    note: str         # how it was measured, e.g. "5 seeds × 40 scenes" or "no per-scene data"
+
+
+def stat(df: pd.DataFrame, row, metric: str, target: str, subset: str = "all"):
+    hit = df[(df["row"] == row) & (df["target"] == target) & (df["subset"] == subset)
+             & (df["metric"] == metric)]
+    return None if hit.empty else tuple(hit.iloc[0][["mean", "std", "n"]])
+
+
+def name(row) -> str:
+    """A row as shown: hours rows (numbers) as "10 h"."""
+    return f"{row:g} h" if isinstance(row, float) else str(row)
+
+
+def show(row, s) -> str:
+    spread = s[2] > 1 and not math.isnan(s[1])
+    return f"{name(row)} {s[0]:.2f}" + (f" ± {s[1]:.2f}" if spread else "")
+
+
+def _per_seed(long: pd.DataFrame, row, target: str, subset: str, metric: str) -> dict:
+    hit = long[(long["row"] == row) & (long["target"] == target) & (long["subset"] == subset)
+               & (long["metric"] == metric)]
+    return {str(s): (r, v) for s, r, v in hit[["seed", "run_id", "value"]].itertuples(index=False)}
+
+
+def _scene_values(data: TableData, run_id: str, target: str, subset: str, metric: str) -> dict | None:
+    """{scene: (value, frames)} of one run, or None when it has no per-scene values there."""
+    table = ((data.scenes.get(run_id) or {}).get(target) or {}).get(subset)
+    if not table:
+        return None
+    return {str(k): (v.get(metric), v.get("n", 0)) for k, v in table.items()}
+
+
+def _matrix(per_seed: list[dict], columns: list[str]) -> intervals.Cell:
+    values = [[(s.get(c) or (None, 0))[0] for c in columns] for s in per_seed]
+    frames = [[(s.get(c) or (None, 0))[1] for c in columns] for s in per_seed]
+    return intervals.cell(np.array(values, dtype=np.float64), np.array(frames, dtype=np.float64))
+
+
+def _scene_interval(scenes_a: list[dict], scenes_b: list[dict], paired: bool) -> tuple:
+    cols_a = sorted(set().union(*scenes_a))
+    a = _matrix(scenes_a, cols_a)
+    if not paired:
+        b = _matrix(scenes_b, sorted(set().union(*scenes_b)))
+        return intervals.bootstrap(a, b, paired=False), a.values.shape[1]
+    b = _matrix(scenes_b, cols_a)
+    both = (a.frames > 0) & (b.frames > 0)  # compare only scenes both rows were evaluated on
+    a, b = (intervals.Cell(c.values * both, c.frames * both) for c in (a, b))
+    return intervals.bootstrap(a, b), int(both.any(0).sum())
+
+
+def compare(data: TableData, a: tuple, b: tuple, subset: str = "all", metric: str = "ade") -> Comparison | None:
+    """Cell a = (row, target) against cell b; None when either has no number."""
+    sa, sb = (stat(data.stats, row, metric, target, subset) for row, target in (a, b))
+    if sa is None or sb is None:
+        return None
+    where = column_label((a[1], subset, metric))
+    where += "" if a[1] == b[1] else f" vs {column_label((b[1], subset, metric))}"
+    if data.long is None:
+        return Comparison(show(a[0], sa), show(b[0], sb), where, intervals.point(sa[0], sb[0]), "")
+    runs_a, runs_b = (_per_seed(data.long, r, t, subset, metric) for r, t in (a, b))
+    seeds = sorted(set(runs_a) & set(runs_b))
+    scenes = [[_scene_values(data, runs[s][0], t, subset, metric) for s in seeds]
+              for runs, t in ((runs_a, a[1]), (runs_b, b[1]))]
+    why = "no per-scene data"
+    if seeds and all(x is not None for side in scenes for x in side):
+        iv, n = _scene_interval(*scenes, paired=a[1] == b[1])
+        if n >= MIN_SCENES:
+            return Comparison(show(a[0], sa), show(b[0], sb), where, iv,
+                              f"{len(seeds)} seed{'s' * (len(seeds) > 1)} × {n} scenes")
+        why = f"{n} scene{'s' * (n != 1)}, too few to resample"
+    # over seeds; with no paired seed, the means themselves (and no interval)
+    iv = intervals.over_seeds([runs_a[s][1] for s in seeds] or [sa[0]], [runs_b[s][1] for s in seeds] or [sb[0]])
+    note = f"{len(seeds)} paired seed{'s' * (len(seeds) != 1)}, {why}"
+    return Comparison(show(a[0], sa), show(b[0], sb), where, iv, note)
+
+
+def describe(c: Comparison) -> str:
+    """"<where>: a vs b, Δ −0.12 [−0.20, −0.04] (−10 % [−17, −3] %; <how>)"."""
+    iv = c.interval
+    head = f"{c.where}: {c.a} vs {c.b}, Δ {iv.diff:+.2f}"
+    if iv.method == "point":
+        return f"{head} ({100 * iv.rel:+.0f} %)"
+    if math.isnan(iv.lo):
+        return f"{head} ({100 * iv.rel:+.0f} %; no interval: {c.note})"
+    return (f"{head} [{iv.lo:+.2f}, {iv.hi:+.2f}] ({100 * iv.rel:+.0f} % [{100 * iv.rel_lo:+.0f}, "
+            f"{100 * iv.rel_hi:+.0f}] %; {c.note})")
