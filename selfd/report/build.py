@@ -156,6 +156,12 @@ def _source(uri: str, runs_dir: Path, profile: str) -> str:
             f"(browse them with `mlflow ui --backend-store-uri {uri}`)")
 
 
+def other_profiles(out: Path) -> str:
+    """Links to the other profiles' reports (reports/<profile>/index.md), after the default's."""
+    found = sorted(p.parent.name for p in out.glob(f"*/{INDEX}"))
+    return "".join(["\n\n## Other profiles\n\n"] + [f"- [{p}]({p}/{INDEX})\n" for p in found]) if found else ""
+
+
 def _has_files(out: Path, name: str) -> bool:
     return (out / f"{name}.md").is_file() or (out / f"{name}.tex").is_file()
 
@@ -185,5 +191,6 @@ def build_report(uri: str, out: str | Path, table_dir: str | Path = TABLE_DIR, l
         return written  # nothing regenerated: the index stays as it was
     verdicts = evaluate_claims(reports, [c for c in claims if c.table not in kept])
     text = index_text(_source(uri, runs_dir, profile), reports, verdicts, figures, kept)
+    text += other_profiles(out) if profile == DEFAULT_PROFILE else ""
     written.append(write_text(out / INDEX, text))
     return written
