@@ -8,6 +8,7 @@ from __future__ import annotations
 import re
 import tempfile
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -34,19 +35,22 @@ class StageUsage:
     bytes: int = 0
 
 
-def usage(cache: Cache) -> list[StageUsage]:
-    """Per registered stage that has a folder in the cache: its entries, the rest, the bytes."""
-    found = []
+def keyed_dirs(cache: Cache) -> Iterator[tuple[str, Path]]:
+    """(stage, path) of every entry and temp dir in the folders of registered stages."""
     for name in sorted(STAGES):
         folder = cache.root / name
-        if not folder.is_dir():
-            continue
-        use = StageUsage(name)
-        for path in sorted(p for p in folder.iterdir() if p.is_dir() and _KEY.fullmatch(p.name)):
-            (use.entries if (path / MANIFEST).is_file() else use.other).append(path)
-            use.bytes += size_of(path)
-        found.append(use)
-    return found
+        if folder.is_dir():
+            yield from ((name, p) for p in sorted(folder.iterdir()) if p.is_dir() and _KEY.fullmatch(p.name))
+
+
+def usage(cache: Cache) -> list[StageUsage]:
+    """Per registered stage that has a folder in the cache: its entries, the rest, the bytes."""
+    found = {name: StageUsage(name) for name in sorted(STAGES) if (cache.root / name).is_dir()}
+    for name, path in keyed_dirs(cache):
+        use = found[name]
+        (use.entries if (path / MANIFEST).is_file() else use.other).append(path)
+        use.bytes += size_of(path)
+    return list(found.values())
 
 
 @dataclass
@@ -60,21 +64,19 @@ def gc(cache: Cache, referenced: set[str], dry_run: bool = False) -> Removal:
     """Remove every entry no ref in `referenced` names, incomplete entries, and temp dirs of dead
     owners (those of a referenced resumable key holding resume state stay: the next run resumes)."""
     result = Removal()
-    for use in usage(cache):
-        for path in use.entries + use.other:
-            ref = f"{use.stage}/{path.name.removeprefix(TMP)}"
-            if path in use.entries and ref in referenced:
-                result.kept += 1
-                continue
-            size = size_of(path)
-            resume = ref in referenced and path.name.startswith(TMP)
-            status = cache.remove(path, keep_resume=resume, dry_run=dry_run)
-            if status == "removed":
-                result.removed.append((path, size))
-            elif status == "busy":
-                result.busy.append(path)
-            else:
-                result.kept += 1
+    for stage, path in keyed_dirs(cache):
+        ref, temp = f"{stage}/{path.name.removeprefix(TMP)}", path.name.startswith(TMP)
+        if ref in referenced and not temp and (path / MANIFEST).is_file():
+            result.kept += 1
+            continue
+        size = size_of(path)
+        status = cache.remove(path, keep_resume=ref in referenced and temp, dry_run=dry_run)
+        if status == "removed":
+            result.removed.append((path, size))
+        elif status == "busy":
+            result.busy.append(path)
+        else:
+            result.kept += 1
     return result
 
 

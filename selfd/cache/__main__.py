@@ -55,7 +55,7 @@ def du(args) -> int:
     print(f"{'stage':<14}{'entries':>8}{'other':>7}{'size':>11}")
     for u in rows:
         print(f"{u.stage:<14}{len(u.entries):>8}{len(u.other):>7}{human(u.bytes):>11}")
-    total = sum(u.bytes for u in rows)
+    total = housekeeping.size_of(cache.root)  # also the stage log, locks and any other folder
     print(f"{'total':<14}{sum(len(u.entries) for u in rows):>8}{sum(len(u.other) for u in rows):>7}"
           f"{human(total):>11}   ({cache.root}; other: temp dirs and incomplete entries)")
     return 0

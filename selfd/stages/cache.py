@@ -9,9 +9,9 @@ hit and computation is appended to cache/stage_log.jsonl.
 
 Temp dirs: a failed attempt removes its own, unless the stage is resumable and the attempt
 left something to resume from (train's last.pt). A temp dir records its owner (pid, host) in
-.owner.json; one whose key's lock is free has a dead owner and is swept when its stage next
-computes something (kept when it holds resume state, which `selfd-cache gc` removes once no
-table references the key).
+.owner.json; one whose key's lock is free has a dead owner (the kernel drops a dead process's
+lock) and is swept whenever the cache next computes something; one holding resume state
+stays for its key's next attempt (`selfd-cache gc` removes it once no table references the key).
 """
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ from pathlib import Path
 import torch
 
 from selfd.errors import SelfdError
-from selfd.stages.registry import MANIFEST, Node, Stage, StageContext, get_stage
+from selfd.stages.registry import MANIFEST, STAGES, Node, Stage, StageContext, get_stage
 
 LOG = "stage_log.jsonl"
 OWNER = ".owner.json"  # in a temp dir: the process computing it
@@ -155,6 +155,12 @@ class Cache:
     def temp_dirs(self, stage: str) -> list[Path]:
         return sorted(p for p in (self.root / stage).glob(f"{TMP}*") if p.is_dir())
 
+    def sweep_stale(self, but: Path | None = None) -> None:
+        """Remove what died attempts left in every stage's folder (resume state stays)."""
+        for tmp in (t for name in sorted(STAGES) for t in self.temp_dirs(name)):
+            if tmp != but:
+                self.remove(tmp, keep_resume=True)
+
     def remove(self, path: Path, keep_resume: bool = False, dry_run: bool = False) -> str:
         """Remove an entry or temp dir: "removed" (or would be, dry_run); "busy" when a live worker
         holds its key's lock; "resume" when keep_resume and it is a resumable stage's temp dir
@@ -173,9 +179,7 @@ class Cache:
         inputs = self.inputs(node)
         final = self.path(node.ref)
         tmp = final.with_name(f"{TMP}{node.key}")
-        for other in self.temp_dirs(node.stage):  # what died attempts at other keys left
-            if other != tmp:
-                self.remove(other, keep_resume=True)
+        self.sweep_stale(but=tmp)
         if final.exists():  # no manifest: left by something that died; never read it
             shutil.rmtree(final)
         if tmp.exists() and not stage.resumable:
@@ -187,15 +191,15 @@ class Cache:
         start = time.perf_counter()
         try:
             stage.run(node.config, inputs, tmp, ctx)
+            wall = time.perf_counter() - start
+            (tmp / OWNER).unlink()
+            _write_manifest(tmp, node, stage, ctx, wall)  # the result's digest may fail too
         except BaseException as e:  # a SIGKILL runs nothing here: the next start sweeps it
             if isinstance(e, Exception):
                 self.log(node, "failed", error=str(e).splitlines()[0][:300] if str(e) else type(e).__name__)
             if not (stage.resumable and holds_work(tmp)):
                 shutil.rmtree(tmp, ignore_errors=True)
             raise
-        wall = time.perf_counter() - start
-        (tmp / OWNER).unlink()
-        _write_manifest(tmp, node, stage, ctx, wall)
         os.rename(tmp, final)
         self.log(node, "computed", wall_s=round(wall, 3))
 
