@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -15,7 +16,7 @@ import pytest
 from selfd.world.appearance import (Appearance, AppearanceError, box_colors, get_palette,
                                     paint_boxes, random_appearance)
 from selfd.world.camera import Camera
-from selfd.world.render import Renderer, RenderError, draw_order, headlight_gain
+from selfd.world.render import Renderer, RenderError, draw_order, headlight_gain, working_lights
 from selfd.world.scene import (BUILDING, CROSSWALK, KERB, MARKING, POLE, ROAD, SIDEWALK, TREE,
                                VEHICLE, Boxes, GroundMap)
 
@@ -153,9 +154,17 @@ def test_night_is_dark_except_headlights(world):
 def test_street_lights_light_the_ground_at_night(world):
     renderer, _, _, lights = world
     app = _app("night")
+    every = replace(app, time_of_day="dusk")  # dusk: more of the street lights work
+    assert app.lighting.lamp_share < every.lighting.lamp_share
     lit = _render(renderer, Boxes.empty(), lights, app).astype(float)
     dark = _render(renderer, Boxes.empty(), np.zeros((0, 2)), app).astype(float)
-    assert lit.mean() > dark.mean() + 1.0
+    assert lit.mean() > dark.mean() + 0.3
+    many = np.random.default_rng(0).uniform(0, 3000, (4000, 2))
+    on = working_lights(many, app.lighting.lamp_share)
+    assert abs(len(on) / len(many) - app.lighting.lamp_share) < 0.05  # only some roads are lit ...
+    assert np.array_equal(on, working_lights(many, app.lighting.lamp_share))  # ... the same ones
+    working = working_lights(lights, app.lighting.lamp_share)
+    assert np.array_equal(lit, _render(renderer, Boxes.empty(), working, app))  # the others are off
 
 
 def test_rain_streaks_and_wet_road(world):

@@ -128,12 +128,18 @@ class Lighting:
     street_lights: float  # gain of street-light pools and lamp heads
     wet: float  # road sheen 0..1
     lit_windows: float  # share of building windows lit
+    lamp_share: float = 0.0  # share of street lights that work (whole stretches of road stay dark)
+    glare: float = 0.0  # halo strength around bright lights (lens and windscreen scatter)
 
 
-# Per time of day: sun gain RGB, face contrast, haze (m), headlight, street-light, lit windows.
-_TIME = {"day": ((1.0, 1.0, 1.0), 0.6, 260.0, 0.0, 0.0, 0.0),
-         "dusk": ((0.72, 0.55, 0.44), 0.7, 160.0, 0.5, 0.45, 0.3),
-         "night": ((0.055, 0.058, 0.075), 0.1, 120.0, 1.0, 1.0, 0.45)}
+# Per time of day: sun gain RGB, face contrast, haze (m), headlight, street-light, lit windows,
+# working street lights, glare. Night: the far field sinks into the dark haze within ~50 m, and
+# only some roads are lit, so beyond the headlights the layout is hard to see, as in real night video.
+_TIME = {"day": ((1.0, 1.0, 1.0), 0.6, 260.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+         "dusk": ((0.72, 0.55, 0.44), 0.7, 160.0, 0.5, 0.45, 0.3, 0.6, 0.3),
+         "night": ((0.055, 0.058, 0.075), 0.1, 50.0, 1.0, 1.0, 0.2, 0.35, 1.0)}
+# Sensor noise (grey levels) drawn per scene: a camera's gain rises as the light falls.
+_NOISE = {"day": (1.0, 4.0), "dusk": (2.0, 6.0), "night": (6.0, 12.0)}
 _DUSK_SKY = ((62, 70, 122), (246, 150, 86))
 _NIGHT_SKY = ((5, 7, 16), (24, 25, 36))
 _CLOUD_GREY = {"day": 182.0, "dusk": 118.0, "night": 20.0}
@@ -168,24 +174,24 @@ class Appearance:
 
     @cached_property
     def lighting(self) -> Lighting:
-        sun, contrast, fog, head, street, lit = _TIME[self.time_of_day]
+        sun, contrast, fog, head, street, lit, lamps, glare = _TIME[self.time_of_day]
         sun_f, contrast_f, fog_f, grey, wet = _WEATHER[self.weather]
         sky = {"day": (self.palette.sky_top, self.palette.sky_bottom), "dusk": _DUSK_SKY,
                "night": _NIGHT_SKY}[self.time_of_day]
         cloud = np.full(3, _CLOUD_GREY[self.time_of_day] * (1.0 - 0.25 * wet))
         top, bottom = ((1 - grey) * np.asarray(c, float) + grey * cloud for c in sky)
         return Lighting(top, bottom, np.asarray(sun) * sun_f, contrast * contrast_f, fog * fog_f,
-                        head, street, wet, lit)
+                        head, street, wet, lit, lamps, glare)
 
 
 def random_appearance(rng: np.random.Generator, time_probs: dict[str, float] | None,
                       weather_probs: dict[str, float] | None, palette: Palette,
-                      noise_std: tuple[float, float] = (1.0, 4.0),
+                      noise_std: tuple[float, float] | None = None,
                       exposure: tuple[float, float] = (0.85, 1.15),
                       gamma: tuple[float, float] = (0.9, 1.1),
                       blur: tuple[float, float] = (0.0, 0.6)) -> Appearance:
     """Draw one scene's conditions, e.g. time_probs {"day": 0.74, "night": 0.26} (None: day,
-    clear); probabilities are normalised, effect ranges are uniform."""
+    clear); probabilities are normalised, effect ranges are uniform (noise_std None: by time of day)."""
     def pick(probs: dict[str, float] | None, names: tuple[str, ...]) -> str:
         probs = probs or {names[0]: 1.0}
         unknown = set(probs) - set(names)
@@ -197,7 +203,7 @@ def random_appearance(rng: np.random.Generator, time_probs: dict[str, float] | N
 
     time, weather = pick(time_probs, TIMES), pick(weather_probs, WEATHERS)
     rain = weather == "rain"
-    return Appearance(palette, time, weather, noise_std=float(rng.uniform(*noise_std)),
+    return Appearance(palette, time, weather, noise_std=float(rng.uniform(*(noise_std or _NOISE[time]))),
                       rain_intensity=float(rng.uniform(0.3, 1.0)) if rain else 0.0,
                       blur=float(rng.uniform(*blur)) + (0.5 if rain else 0.0),
                       exposure=float(rng.uniform(*exposure)), gamma=float(rng.uniform(*gamma)))

@@ -26,8 +26,9 @@ class Rig:
     lateral_offset: tuple[float, float] = (0.0, 0.0)
 
     def sample(self, rng: np.random.Generator, width: int, height: int) -> Camera:
-        return Camera(width, height, fov_deg=draw(rng, self.fov_deg), mount_height=draw(rng, self.mount_height),
-                      pitch_deg=draw(rng, self.pitch_deg), lateral_offset=draw(rng, self.lateral_offset))
+        return Camera(width, height, fov_deg=draw(rng, self.fov_deg),
+                      mount_height=draw(rng, self.mount_height), pitch_deg=draw(rng, self.pitch_deg),
+                      lateral_offset=draw(rng, self.lateral_offset))
 
 
 def draw(rng: np.random.Generator, bounds: tuple[float, float]) -> float:

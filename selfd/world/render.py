@@ -6,7 +6,8 @@ city palette with a world-anchored grain texture; the sky is a gradient and haze
 both toward the horizon colour. Boxes (buildings with windows, vehicles with glass and
 lights, trees, poles) and street-light heads are culled and lit in render_items and drawn
 far-to-near in render_parts. Night adds the ego's headlight cone, street-light pools and
-glowing lights; rain a wet road, reflections, streaks and blur; the sensor exposure, gamma
+glowing lights, with glare, a short low beam, only some roads lit and the far field sunk in
+dark haze; rain a wet road, reflections, streaks and blur; the sensor exposure, gamma
 and noise.
 """
 from __future__ import annotations
@@ -31,10 +32,19 @@ GRAIN = (0.16, 0.06, 0.07, 0.03, 0.05, 0.03)
 REFLECT = (0.0, 0.3, 1.0, 0.8, 0.3, 0.8)
 TEXEL = 0.1  # metres per grain texel; the 512 px texture tiles every 51.2 m
 POOL_RES, POOL_SIGMA = 1.0, 4.5  # street-light pool raster: metres per pixel, pool radius
+LAMP_CELL = 60.0  # metres: street lights work or not by stretch of road (cells of this size)
 
 
 class RenderError(SelfdError):
     """Bad ground raster or scene handed to the renderer."""
+
+
+def working_lights(lights: np.ndarray, share: float) -> np.ndarray:
+    """The street lights that work: those in a `share` of LAMP_CELL cells, chosen by a hash of
+    the cell, so the same stretches stay dark in every frame and scene of a town."""
+    cell = np.floor(lights / LAMP_CELL)
+    u = (np.sin(cell @ np.array([12.9898, 78.233])) * 43758.5453) % 1.0
+    return lights[u < share]
 
 
 def _grain_texture(rng: np.random.Generator, size: int = 512) -> np.ndarray:
@@ -104,6 +114,7 @@ class Renderer:
                               f"and lights of shape {lights.shape}")
         pose, lights = tuple(float(p) for p in pose), lights.reshape(-1, 2)
         light = appearance.lighting
+        lights = working_lights(lights, light.lamp_share)
         pool = self._pool_map(lights) if light.street_lights > 0 and len(lights) else None
         img = self._ground(pose, appearance, light, pool)
         items = self._items(pose, boxes, lights, light, pool)
@@ -201,6 +212,9 @@ class Renderer:
             mask = cv2.inRange(self._streaks[sy:sy + h, sx:sx + w], 1, int(app.rain_intensity * 255))
             tone = float(np.mean(light.sky_bottom)) * 0.36 + 22
             cv2.copyTo(cv2.convertScaleAbs(img, alpha=0.55, beta=tone), mask, img)
+        if light.glare > 0:  # halos around lamps and head lights veil what lies near them
+            halo = cv2.GaussianBlur(cv2.subtract(img, (150, 150, 150, 0)), (0, 0), max(1.0, w / 40))
+            img = cv2.addWeighted(img, 1.0, halo, 2.0 * light.glare, 0.0)
         if app.blur > 0.25:
             img = cv2.GaussianBlur(img, (0, 0), app.blur)
         if app.exposure != 1 or app.gamma != 1:

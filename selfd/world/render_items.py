@@ -21,6 +21,7 @@ NEAR = 0.3  # metres: faces are clipped at this depth
 SHIFT = 4  # fixed-point bits of cv2 drawing coordinates
 SCALE = float(1 << SHIFT)
 HEAD_RGB = np.array([0.8, 0.77, 0.7])
+HEAD_REACH = 30.0  # metres: a low beam lights the road to ~30 m
 LAMP_RGB = np.array([1.15, 0.9, 0.6])  # sodium-ish street lights
 SUN_AZIMUTH = 0.9  # world direction the sun shines from (faces toward it are brighter)
 # Box corners 0-3 at the ground (local +x+y, -x+y, -x-y, +x-y), 4-7 above them; side face k
@@ -31,11 +32,13 @@ CAR_HEIGHT = 2.2  # vehicles up to this tall are a body (lower half) with a glas
 
 
 def headlight_gain(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Ego headlights' illumination 0..1 of ego-frame ground points: a cone ahead, fading."""
+    """Ego headlights' illumination 0..1 of ego-frame ground points: a low-beam cone ahead,
+    fading with distance and cut off beyond HEAD_REACH."""
     dx = np.asarray(x, float) - 2.0  # from the front bumper
     d = np.hypot(dx, y)
     angle = np.arctan2(np.abs(y), np.maximum(dx, 0.1))
-    beam = np.exp(-(angle / 0.24) ** 2) * (dx > 0) * np.minimum(d / 3, 1) / (1 + (d / 16) ** 2)
+    beam = (np.exp(-(angle / 0.24) ** 2 - (d / HEAD_REACH) ** 2) * (dx > 0) * np.minimum(d / 3, 1)
+            / (1 + (d / 16) ** 2))
     return np.minimum(1.3 * beam + 0.06 * np.exp(-d / 5) * (dx > -1), 1).astype(np.float32)
 
 
