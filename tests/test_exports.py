@@ -4,6 +4,7 @@ a changed config is its own variant row, and bad output paths fail in one line."
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 
 import pandas as pd
@@ -188,3 +189,13 @@ def test_the_row_is_the_config_with_most_runs_the_latest_on_a_tie():
     runs, _ = resolve_variants(_fake_runs(["0.001", "0.0003"], "bev"), BY_NAME["architecture"])
     assert list(runs["report_row"]) == ["bev (train.lr=0.001)", "bev"]
     assert config_diff({"a": "1", "seed": "0"}, {"a": "1", "b": "2", "seed": "1"}) == "b=(unset)"
+
+
+def test_the_committed_reports_survive_a_smoke_run(db, tmp_path):
+    """`make report` on a fresh clone after a smoke sweep: the committed reports/ byte-identical."""
+    out = tmp_path / "reports"
+    shutil.copytree(TABLE_DIR.parents[1] / "reports", out, ignore=shutil.ignore_patterns("runs"))
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    export_runs(db[0], out / "runs", "smoke")
+    assert build_report(f"sqlite:///{tmp_path}/absent.db", out) == []
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file() and "runs" not in p.parts} == before
