@@ -92,6 +92,8 @@ def test_export_is_idempotent_and_merges(db, tmp_path):
     export_runs(uri, out, "laptop")
     assert [r["run_id"] for r in read_export(path)][-1] == "from-elsewhere"  # a run only in the file stays
     assert [p.parent.name for p, _ in export_runs(uri, out, "smoke")] == ["smoke", "smoke"]
+    with pytest.raises(SelfdError, match="tables=harsh: no such experiment at .*; known: architecture, pseudo"):
+        export_runs(uri, out, "laptop", ["harsh", "architecture"])
 
 
 def test_report_from_exports_without_the_database(db, tmp_path):

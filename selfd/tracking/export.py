@@ -87,8 +87,11 @@ def export_runs(uri: str, root: str | Path, profile: str, tables: list[str] | No
     `uri`) to <root>/<profile>/<table>.jsonl; returns (path, runs in the file) per file written."""
     root = Path(root)
     check_folder(root)
+    known = table_names(uri)
+    if unknown := sorted(set(tables or []) - set(known)):
+        raise SelfdError(f"tables={','.join(unknown)}: no such experiment at {uri}; known: {', '.join(known) or 'none'}")
     written = []
-    for table in tables or table_names(uri):
+    for table in tables or known:
         runs = [r for r in run_records(uri, table) if r["tags"].get("profile") == profile]
         if not runs:
             continue
