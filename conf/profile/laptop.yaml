@@ -11,7 +11,7 @@
 # resnet34 halves the step time. Web video: short clips of 20-30 s (each its own town, traffic
 # side, day/dusk/night 50/20/30 %, clear/cloudy/rain 40/35/25 % and camera rig: HFOV 45-100 deg,
 # height 1.1-2.6 m, pitch -3..10 deg, +-0.6 m lateral), one nominal hour = 170 s of driving: 10 h
-# = 69 clips, 1,715 s, 3,432 frames at 2 fps = 5.3x the 650 source frames (the paper: 10 h ~ 5.5x
+# = 69 clips, 1,715 s, 3,455 frames at 2 fps = 5.3x the 650 source frames (the paper: 10 h ~ 5.5x
 # nS-Boston). A larger `hours` adds clips to a smaller one's (a superset). Rendering the 10 h
 # (10 fps mp4) takes ~2 min on 2 cores; pre-training on it for 8 epochs is 27K samples (~7.5 min).
 # Eval splits: every val split is 480 frames = 60 scenes of 8 frames (every 5th key frame) in 8
@@ -26,11 +26,10 @@ samples: {val: 480}          # exact frames per split where given (val: 60 scene
 epochs: 8
 batch_size: 32
 lr: 1.0e-3
-lr_schedule: constant     # or cosine (conf/train/default.yaml)
 checkpoint_every_steps: null  # last.pt after every epoch (~11 s): a checkpoint is ~140 MB
 amp: false
 web_hours: 10.0              # nominal hours of web video (Table 2's 10 h) ...
-web_seconds_per_hour: 170.0  # ... each rendered as 170 s of driving (10 h: 69 clips, 3,432 frames)
+web_seconds_per_hour: 170.0  # ... each rendered as 170 s of driving (10 h: 69 clips, 3,455 frames)
 hours: [1.0, 3.0, 10.0]      # Fig. 7's x axis, 10x like the paper's 10 .. 100 h; 10 h is Table 2's
                              # (shared); 1 h and 3 h add 7 + 21 clips' pre-training (~3 min)
 # Table 5 (closed_loop: 4 rows = 6 trainings, the union's pre-training twice as long, 2 labellings,
