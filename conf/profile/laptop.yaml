@@ -26,6 +26,7 @@ samples: {val: 480}          # exact frames per split where given (val: 60 scene
 epochs: 8
 batch_size: 32
 lr: 1.0e-3
+lr_schedule: constant     # or cosine (conf/train/default.yaml)
 checkpoint_every_steps: null  # last.pt after every epoch (~11 s): a checkpoint is ~140 MB
 amp: false
 web_hours: 10.0              # nominal hours of web video (Table 2's 10 h) ...
