@@ -2,6 +2,7 @@
 import os
 import pickle
 import signal
+import socket
 import subprocess
 import sys
 import textwrap
@@ -155,6 +156,38 @@ def test_killed_writer_leaves_no_complete_store(tmp_path):
     assert not path.exists() and not is_complete(path)
     with pytest.raises(SelfdError):
         Store(path)
+    write(path, mixed_samples(4))  # the next writer of the target sweeps the dead one's temp dir
+    assert [p.name for p in tmp_path.iterdir()] == ["s"]
+
+
+def dead_pid() -> int:
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_writer_removes_only_dead_writers_temp_dirs_of_its_target(tmp_path):
+    host = socket.gethostname()
+    stale = [tmp_path / f"s.tmp-{dead_pid()}-0badf00d-{host}", tmp_path / f"s.tmp-{dead_pid()}-0badf00d"]
+    kept = [tmp_path / f"s.tmp-{os.getpid()}-cafecafe-{host}",  # alive
+            tmp_path / f"s.tmp-{dead_pid()}-0badf00d-elsewhere.example",  # another host's writer
+            tmp_path / f"t.tmp-{dead_pid()}-0badf00d-{host}"]  # another target
+    for d in stale + kept:
+        d.mkdir()
+        (d / "frames-00000.u8").write_bytes(b"x")
+    write(tmp_path / "s", mixed_samples(3))
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["s"] + [d.name for d in kept])
+
+
+def test_origin_is_recorded_and_outside_the_digest(tmp_path):
+    samples = mixed_samples(5)
+    made_of = {"kind": "adapter", "name": "waymo", "root": "/data/wo", "files": 3, "listing_digest": "ab"}
+    a = write(tmp_path / "a", samples, origin=made_of)
+    b = write(tmp_path / "b", samples)
+    assert a.origin == made_of and b.origin is None and a.digest == b.digest
+    with pytest.raises(SelfdError, match="not JSON-serialisable"):
+        StoreWriter(tmp_path / "c", source="t", config={}, image_size=(W, H), origin={"root": Path("/x")})
+    assert not (tmp_path / "c").exists() and not list(tmp_path.glob("c.tmp-*"))
 
 
 @pytest.mark.parametrize("damage, name", [

@@ -143,7 +143,8 @@ def describe_origin(made_of: dict | None) -> str:
         return "origin not recorded"
     if made_of["kind"] == WORLD:
         return f"world preset {made_of['name']} (seed {made_of['seed']})"
-    return f"{made_of['name']} data at {made_of['root']} ({made_of['files']} files)"
+    files = made_of["files"]
+    return f"{made_of['name']} data at {made_of['root']} ({files} file{'' if files == 1 else 's'})"
 
 
 def main(argv: list[str]) -> Store:

@@ -39,13 +39,13 @@ def dataset_entry(cfg: dict, name: str) -> dict:
 
 def root_key(cfg: dict, dataset: str, split: str) -> str:
     """The config key that sets a dataset's root (data.roots.<name>, data.val_roots.<name>)."""
-    data, source = cfg["data"], dataset_entry(cfg, dataset).get("source")
-    name = next((n for n in (source, dataset) if n in (data.get("roots") or {})), None)
-    if name is None:
-        return f"data.datasets.{dataset}.root"
-    if split == "val" and data["roots"][name] and name in (data.get("val_roots") or {}):
+    roots, val_roots = cfg["data"].get("roots") or {}, cfg["data"].get("val_roots") or {}
+    name = next((n for n in (dataset_entry(cfg, dataset).get("source"), dataset) if n in roots), None)
+    if name is not None and not roots[name]:
+        return f"data.roots.{name}"
+    if name is not None and split == "val" and name in val_roots and not val_roots[name]:
         return f"data.val_roots.{name}"
-    return f"data.roots.{name}"
+    return f"data.datasets.{dataset}.root"
 
 
 def prepare_node(cfg: dict, dataset: str, split: str) -> Node:
