@@ -140,8 +140,8 @@ def test_du_lists_each_stage_and_the_total(trained, capsys):
 def test_gc_keeps_what_the_table_references_and_resume_state(cell, tmp_path, capsys):
     train, prepare, _ = cell
     cache = Cache(tmp_path)
-    unused, stale, resume = (cache.path(f"{s}/{k}") for s, k in
-                             [("label", "a" * 20), ("prepare", ".tmp-" + "b" * 20), ("train", ".tmp-" + train.key)])
+    unused, stale = cache.path("label/" + "a" * 20), cache.path("prepare/.tmp-" + "b" * 20)
+    resume = cache.path(f"train/.tmp-{train.key}")  # a referenced training's resume point
     for folder in (cache.path(train.ref), cache.path(prepare.ref), unused, stale, resume):
         folder.mkdir(parents=True)
     for entry in (cache.path(train.ref), cache.path(prepare.ref), unused):

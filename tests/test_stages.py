@@ -141,11 +141,10 @@ def _died_attempt(cache: Cache, stage: str, key: str, *files: str) -> Path:
 def test_temp_dirs_of_dead_owners_are_swept_resume_state_and_live_ones_kept(tmp_path):
     cache = Cache(tmp_path)
     empty, partial, live = (_died_attempt(cache, "toy", k, *f) for k, f in [("1", ()), ("2", ("v",)), ("3", ())])
-    resume, bare = _died_attempt(cache, "toy_resumable", "4", "partial.txt"), _died_attempt(cache, "toy_resumable", "5")
+    resume = _died_attempt(cache, "toy_resumable", "4", "partial.txt")
+    bare = _died_attempt(cache, "toy_resumable", "5")
     with _locked(tmp_path / "toy" / f"{'3' * 20}.lock"):  # a live worker computes that key
-        cache.ensure(Node("toy", {"name": "sweeps"}), CTX)
-        with pytest.raises(KeyboardInterrupt):
-            cache.ensure(Node("toy_resumable", {"name": "sweeps too"}), CTX)
+        cache.ensure(Node("toy", {"name": "sweeps every stage's folder"}), CTX)
     assert not empty.exists() and not partial.exists() and not bare.exists()
     assert live.is_dir() and (resume / "partial.txt").is_file()
 

@@ -87,6 +87,7 @@ class Verdict:
     entry: str  # the entry's digest now
     recomputed: str
     wall_s: float
+    changed: dict  # runtime fields recomputed other than recorded: name -> (recorded, used)
 
     @property
     def match(self) -> bool:
@@ -101,8 +102,10 @@ def verify(cache: Cache, ref: str, **runtime) -> Verdict:
         raise SelfdError(f"{ref!r}: expected <stage>/<key prefix> with a stage of {', '.join(sorted(STAGES))}")
     entry = cache.find(stage, prefix)
     manifest = cache.manifest(f"{stage}/{entry.name}")
-    ctx = replace(recorded_runtime(manifest), **{k: v for k, v in runtime.items() if v is not None})
+    recorded = recorded_runtime(manifest)
+    ctx = replace(recorded, **{k: v for k, v in runtime.items() if v is not None})
+    changed = {k: (getattr(recorded, k), v) for k, v in runtime.items() if v not in (None, getattr(recorded, k))}
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix=f"selfd-verify-{stage}-") as out:
         digests = cache.recompute(entry, Path(out), ctx)
-    return Verdict(f"{stage}/{entry.name}", manifest.get("digest"), *digests, time.perf_counter() - start)
+    return Verdict(f"{stage}/{entry.name}", manifest.get("digest"), *digests, time.perf_counter() - start, changed)

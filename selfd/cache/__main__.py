@@ -69,7 +69,8 @@ def verify(args) -> int:
         return 0
     why = (f"the entry changed since it was made (recorded {v.recorded[:16]}, now {v.entry[:16]})"
            if v.recorded not in (None, v.entry) else f"entry {v.entry[:16]}, recomputed {v.recomputed[:16]}")
-    print(f"{v.ref}: mismatch ({why})")
+    ran = "".join(f"; recomputed with {k}={new}, not the recorded {old}" for k, (old, new) in v.changed.items())
+    print(f"{v.ref}: mismatch ({why}{ran})")
     return 1
 
 
