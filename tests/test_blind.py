@@ -11,6 +11,7 @@ from test_sweep import SMOKE, runs, sweep
 from selfd.data.schema import COMMANDS, FORWARD, K, LEFT, RIGHT, Sample
 from selfd.data.store import StoreWriter
 from selfd.errors import SelfdError
+from selfd.report.layouts import BY_NAME, row_label
 from selfd.stages import StageContext, get_stage
 from selfd.stages.blind import fit_blind, load_model
 from selfd.stages.evaluate import evaluate_stage
@@ -89,6 +90,7 @@ def test_blind_row_is_evaluated_as_the_bev_rows_are():
         other = bev.metrics[target]
         assert (node.stage, node.config, node.inputs["data"]) == (other.stage, other.config, other.inputs["data"])
         assert node.inputs["checkpoint"] == blind.nodes["blind"].ref
+    assert row_label("blind", BY_NAME["architecture"]).startswith("Blind (speed + command regression, no image)")
 
 
 @pytest.mark.slow  # ~45 s on a busy 2-core machine (rendering, a ResNet, MLflow)

@@ -42,7 +42,7 @@ def fit_poly(speed: np.ndarray, targets: np.ndarray, degree: int, samples_per_te
     return coef
 
 
-def fit_blind(speeds, commands, waypoints, degree: int = 2, samples_per_term: int = 10) -> dict:
+def fit_blind(speeds, commands, waypoints, degree: int = 1, samples_per_term: int = 10) -> dict:
     """{"degree", "horizon", "commands": {name: {"n", "coef" (degree + 1) x (K * 2)}}}."""
     speeds, commands = np.asarray(speeds, np.float64), np.asarray(commands)
     waypoints = np.asarray(waypoints, np.float64)

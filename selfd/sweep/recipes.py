@@ -17,7 +17,9 @@ from selfd.stages.label import FIGURE
 from selfd.sweep.build import CellPlan, evaluate_targets, prepare_node, source_node, train_node
 
 STUDENTS = ("pretrained", "finetuned")
-BLIND = {"degree": 2, "samples_per_term": 10}  # speed polynomial per command
+# the blind control: linear in speed per command; degree 2 scored worse on the source's own val
+# split (it extrapolates badly to faster targets), and only the source may choose it
+BLIND = {"degree": 1, "samples_per_term": 10}
 
 
 def label_node(cfg: dict, frames: Node, teacher: Node | None, source: Node, label: str) -> Node:
