@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 
 import cv2
 import numpy as np
@@ -155,6 +156,7 @@ def _nan_av2_pose(log):
     (lambda log: (log / "city_info.json").unlink(), "city_info.json: missing"),
     (lambda log: next((log / "poses").glob("*.json")).write_text("{"), "not valid JSON"),
     (lambda log: sorted((log / "ring_front_center").glob("*.jpg"))[0].write_bytes(b"junk"), "not a JPEG"),
+    (lambda log: shutil.rmtree(log / "poses"), r"log-1: Argoverse log without poses"),  # never left out
 ])
 def test_argoverse1_bad_input(tmp_path, fault, named):
     fault(write_argoverse1(tmp_path, "log-1"))

@@ -265,3 +265,13 @@ def test_data_real_refuses_a_world_preset_and_an_unset_root(real_roots, tmp_path
         expand(["+table=harsh_statistics", *SMOKE, *real_roots, "data.roots.waymo=null"], compose)
     with pytest.raises(ConfigError, match=r"set it with data\.val_roots\.argoverse=<path>"):
         expand(["+table=harsh_statistics", *SMOKE, *real_roots, "data.val_roots.argoverse=null"], compose)
+
+
+def test_the_reports_data_note_names_the_real_roots():
+    import pandas as pd
+    from selfd.report.render import setting_notes
+    runs = pd.DataFrame({"params.data.roots.nuscenes": ["/d/ns"] * 2, "params.data.roots.waymo": ["None"] * 2,
+                         "params.data.val_roots.nuscenes": ["/d/ns"] * 2,
+                         "params.data.val_roots.argoverse": ["/v/av", "/v/av2"]})
+    assert setting_notes("paper", "real", runs) == [
+        "Data: real datasets read from nuscenes=/d/ns, val_roots.argoverse=/v/av|/v/av2."]
