@@ -119,9 +119,11 @@ def test_killed_mid_training_rerun_finishes_every_cell_once(tmp_path):
     assert [e["resumed"] for e in started] == [False, False, True]  # continued from its last.pt
     computed = [e["key"] for e in cache.events() if e["event"] == "computed"]
     assert len(computed) == len(set(computed))  # nothing computed twice
-    children = runs(tmp_path, "architecture")[1]
+    parents, children = runs(tmp_path, "architecture")
     assert sorted((r.data.tags["row"], r.info.status) for r in children) == [
         ("bev_none", "FINISHED"), ("bev_speed", "FINISHED")]
+    assert sorted(r.info.status for r in parents) == ["FINISHED", "KILLED"]  # the killed sweep's, ended
+    assert "1 RUNNING run of dead sweep processes marked KILLED" in done.stdout
     no_half_entries(cache)
 
 

@@ -188,7 +188,7 @@ def test_end_dead_runs_kills_only_runs_of_gone_processes_on_this_host(uri):
     tracker.start_sweep("namesake", {PID_TAG: os.getpid(), PROCESS_TAG: "another process"})
     live = tracker.start_sweep("live")  # this process's own
     elsewhere = tracker.start_sweep("elsewhere", gone | {HOST_TAG: socket.gethostname() + "-other"})
-    assert tracker.end_dead_runs() == 3  # the dead parent, its child, the namesake
+    assert tracker.end_dead_runs() == 4  # the dead parent, its two children, the namesake
     assert _status(tracker, "killed sweep") == _status(tracker, "orphan") == _status(tracker, "untagged") == ["KILLED"]
     assert _status(tracker, "namesake") == ["KILLED"]
     assert _status(tracker, "live") == _status(tracker, "elsewhere") == ["RUNNING"]

@@ -69,10 +69,12 @@ def main(argv: list[str]) -> dict | None:
     from selfd.stages.evaluate import evaluate_planner
     from selfd.stages.prepare import open_store
     from selfd.stages.train import load_planner
+    from selfd.sweep.options import check_options
     from selfd.sweep.single import evaluate_entry, prepare_target, single_run_config
 
     own, overrides = split_args(argv)
     cfg, settings = single_run_config(overrides)
+    check_options(cfg)
     cache = Cache(settings.cache_dir)
     folder = find_checkpoint(own["checkpoint"], cache)
     check_size(folder, cfg)

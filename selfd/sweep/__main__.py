@@ -54,7 +54,8 @@ def summary(result: SweepResult, settings: Settings) -> str:
               f"(already FINISHED), {len(result.failed)} FAILED; {n.stages} stages: {n.computed} computed, "
               f"{n.hits} cache hits; {result.wall_s:.1f} s")]
     if result.ended:
-        lines.append(f"  {result.ended} RUNNING runs of dead sweep processes marked KILLED")
+        lines.append(f"  {result.ended} RUNNING run{'' if result.ended == 1 else 's'} of dead sweep processes "
+                     "marked KILLED")
     lines += [f"  {c.table} {c.run_name}: {headline(c, m)}" for c, m in result.logged]
     lines += [f"  FAILED {f}" for f in result.failed]
     lines.append(f"MLflow {settings.tracking_uri}: mlflow ui --backend-store-uri {settings.tracking_uri}")

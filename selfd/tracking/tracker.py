@@ -216,25 +216,29 @@ class Tracker:
                      tags=clean_tags(self._default_tags(tags)))
         return run.info.run_id
 
-    def end_sweep(self, parent_run_id: str, status: str = "FINISHED") -> None:
-        """Close the parent; children still RUNNING (their worker died) become KILLED."""
+    def end_sweep(self, parent_run_id: str, status: str = "FINISHED") -> int:
+        """Close the parent; children still RUNNING (their worker died) become KILLED (their count)."""
         if status not in END_STATUSES:
             raise SelfdError(f"end_sweep status {status!r}: expected one of {', '.join(END_STATUSES)}")
-        for run in self._search(f"tags.`{PARENT_TAG}` = '{parent_run_id}' AND attributes.status = 'RUNNING'"):
+        running = self._search(f"tags.`{PARENT_TAG}` = '{parent_run_id}' AND attributes.status = 'RUNNING'")
+        for run in running:
             _retry(self.uri, self.client.set_terminated, run.info.run_id, "KILLED")
         _retry(self.uri, self.client.set_terminated, parent_run_id, status)
+        return len(running)
 
     def end_dead_runs(self) -> int:
         """Mark KILLED every RUNNING run of this host whose process is gone (a SIGKILLed or
         crashed sweep), children of such a parent too; returns how many runs that ended."""
         dead = [r for r in self._search(f"attributes.status = 'RUNNING' AND tags.`{HOST_TAG}` = "
                                         f"'{socket.gethostname()}'") if self._owner_gone(r)]
-        for run in dead:
+        ended = 0
+        for run in sorted(dead, key=lambda r: PARENT_TAG not in r.data.tags):  # children first
             if PARENT_TAG in run.data.tags:
                 _retry(self.uri, self.client.set_terminated, run.info.run_id, "KILLED")
-            else:  # also its RUNNING children that carry no pid (logged before these tags)
-                self.end_sweep(run.info.run_id, "KILLED")
-        return len(dead)
+                ended += 1
+            else:  # and its RUNNING children that carry no pid (logged before these tags)
+                ended += 1 + self.end_sweep(run.info.run_id, "KILLED")
+        return ended
 
     @staticmethod
     def _owner_gone(run) -> bool:

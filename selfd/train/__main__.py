@@ -19,8 +19,11 @@ def main(argv: list[str]) -> Path | None:
     if argv[:1] in (["-h"], ["--help"]):
         print(__doc__)
         return None
+    from selfd.sweep.options import check_options
     from selfd.sweep.single import single_run_config, train_one  # Hydra and torch load after --help
-    folder = train_one(*single_run_config(argv))
+    cfg, settings = single_run_config(argv)
+    check_options(cfg)  # train.lr=abc in one line, before anything is prepared
+    folder = train_one(cfg, settings)
     print(f"checkpoint: {folder / 'model.pt'}")
     print(f"key: {folder.name}")
     return folder

@@ -1,0 +1,95 @@
+"""Faults through `python -m selfd.sweep` (its main(), in process): every one a single last line,
+and a sweep's start ends the RUNNING runs that a killed sweep left behind."""
+from __future__ import annotations
+
+import os
+import sys
+
+import pytest
+from test_sweep import SMOKE, runs
+from test_tracking import dead_pid
+
+from selfd.sweep import __main__ as sweep_cli
+from selfd.sweep.cells import expand
+from selfd.tracking import Tracker
+from selfd.tracking.tracker import PID_TAG, TrackingError
+
+ONE_CELL = ["+table=architecture", *SMOKE, "rows=[bev_none]", "targets=[nuscenes_singapore]"]
+
+
+def run_cli(args: list[str], monkeypatch, capsys) -> tuple[int, list[str], str]:
+    """(exit status, stderr's non-empty lines, stdout) of the sweep command line."""
+    monkeypatch.setattr(sys, "argv", ["selfd.sweep", *args])
+    code = 0
+    try:
+        sweep_cli.main()
+    except SystemExit as exit_info:
+        code = exit_info.code
+    out, err = capsys.readouterr()
+    return code, [ln for ln in err.replace("\r", "\n").splitlines() if ln.strip()], out
+
+
+@pytest.mark.parametrize("args, message", [
+    (["seeds=abc"], "error: seeds=abc: must be a positive integer (seeds per cell)"),
+    (["seeds=0"], "error: seeds=0: must be a positive integer (seeds per cell)"),
+    (["seed=-1"], "error: seed=-1: must be a non-negative integer (the first seed)"),
+    (["train.lr=abc"], "error: train.lr='abc': expected a number (TrainConfig.lr)"),
+    (["train.epochs=1.5"], "error: train.epochs=1.5: expected an integer (TrainConfig.epochs)"),
+    (["train.augment.enabled=maybe"], "error: train.augment.enabled='maybe': expected true or false "
+                                      "(AugmentConfig.enabled)"),
+    (["profile.image_size=[48,x]"], "error: model.image_size=[48, 'x']: expected a list of integers "
+                                    "(PlannerConfig.image_size)"),
+])
+def test_bad_counts_and_typed_options_are_one_line_before_mlflow(args, message, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    code, err, _ = run_cli([*ONE_CELL, *args], monkeypatch, capsys)
+    assert (code, err) == (2, [message])
+    assert not (tmp_path / "cache").exists() and not (tmp_path / "mlflow.db").exists()
+
+
+def test_garbage_database_is_one_line_naming_it(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    garbage = os.urandom(4096)
+    (tmp_path / "mlflow.db").write_bytes(garbage)
+    code, err, _ = run_cli(ONE_CELL, monkeypatch, capsys)
+    assert (code, err) == (2, [f"error: {tmp_path / 'mlflow.db'}: not an MLflow/SQLite database"])
+    assert (tmp_path / "mlflow.db").read_bytes() == garbage and not (tmp_path / "cache").exists()
+
+
+@pytest.mark.parametrize("fault, code, last", [
+    (TrackingError("mlflow.db: MLflow tracking store failed: disk I/O error"), 2,
+     "error: mlflow.db: MLflow tracking store failed: disk I/O error"),
+    (KeyboardInterrupt(), 130, "interrupted"),
+])
+def test_fault_mid_sweep_is_the_last_line_after_the_progress_bar(fault, code, last, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+
+    def first_stage_done(*args):
+        raise fault
+    monkeypatch.setattr("selfd.sweep.run.CellLogger.__call__", first_stage_done)
+    status, err, _ = run_cli(ONE_CELL, monkeypatch, capsys)
+    assert status == code and err[-1] == last and len([ln for ln in err if ln == last]) == 1
+    assert all(ln.startswith("sweep architecture:") for ln in err[:-1]) and err[:-1]  # only bar redraws
+    assert "Traceback" not in "\n".join(err)
+    parents, _ = runs(tmp_path, "architecture")
+    assert [r.info.status for r in parents] == ["KILLED" if code == 130 else "FAILED"]
+
+
+def test_sweep_start_ends_runs_of_a_dead_sweep(tmp_path, monkeypatch, capsys):
+    """A SIGKILLed sweep, simulated: its parent and child RUNNING with the pid of a process gone.
+    The next sweep (whose one cell is FINISHED already, so it computes nothing) ends them."""
+    monkeypatch.chdir(tmp_path)
+    (cell,) = expand(ONE_CELL)
+    tracker = Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", "selfd/architecture")
+    with tracker.sweep("done") as parent, tracker.cell(parent, cell.run_name, {}, {"cell_key": cell.key}):
+        pass
+    gone = {PID_TAG: dead_pid()}
+    killed = tracker.start_sweep("killed", gone)
+    tracker.client.create_run(tracker.experiment_id, run_name="bev_none/seed0",
+                              tags={"mlflow.parentRunId": killed, "cell_key": cell.key} | gone)
+    code, err, out = run_cli(ONE_CELL, monkeypatch, capsys)
+    assert code == 0, err
+    assert "0 logged FINISHED, 1 skipped" in out and "2 RUNNING runs of dead sweep processes marked KILLED" in out
+    parents, children = runs(tmp_path, "architecture")
+    assert sorted(r.info.status for r in parents + children) == ["FINISHED", "FINISHED", "KILLED", "KILLED"]
+    assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").rglob("manifest.json"))
