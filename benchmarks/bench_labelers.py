@@ -3,7 +3,9 @@
 The teacher is a laptop-sized planner (bev_multi, resnet18, 200 x 112) and, for the cost
 ratio, also the paper's (resnet34, 400 x 225); random weights (speed does not depend on them).
 Frames come from a raw store, as in the label stage. The heads run per query include LBC's
-three deconvolutions, which take the speed as input, so they cannot be shared across queries.
+three deconvolutions, which take the speed as input, so they cannot be shared across queries:
+the honest limit of S queries' cost over one is (b + S d) / (b + d), b the backbone's and d the
+heads' seconds, measured here in the same run (interleaved, medians).
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ import numpy as np
 import torch
 
 from benchmarks.harness import Result, rate
+from benchmarks.limits import interleaved
 from selfd.data.schema import Sample
 from selfd.data.store import Store, StoreWriter
 from selfd.labelers import teacher_labels, uniform_queries
@@ -27,6 +30,7 @@ PAPER_SIZE = (400, 225)
 FRAMES = 32
 BATCH = 16
 S = 10
+ROUNDS = 3
 
 
 def _frames(root: Path, size: tuple[int, int] = SIZE) -> Store:
@@ -69,21 +73,52 @@ def _vo_rate(root: Path) -> float:
     return float(odo.track.t[-1]) / (time.perf_counter() - start)
 
 
+def _heads_limit(teacher, frames: Store) -> tuple[float, float]:
+    """(b, d): seconds of the backbone and of the heads (decoder, projection, quality) on every
+    frame in batches of BATCH, one query each, under inference_mode as the labeller runs."""
+    images = torch.from_numpy(frames.images(range(len(frames)))).permute(0, 3, 1, 2)
+    speed, command = torch.full((BATCH,), 5.0), torch.ones(BATCH, dtype=torch.int64)
+    with torch.inference_mode():
+        feats = [teacher.encode(images[a:a + BATCH]) for a in range(0, len(frames), BATCH)]
+
+    def backbone() -> None:
+        with torch.inference_mode():
+            for a in range(0, len(frames), BATCH):
+                teacher.encode(images[a:a + BATCH])
+
+    def heads() -> None:
+        with torch.inference_mode():
+            for f in feats:
+                teacher.decode(f, speed[:len(f)], command[:len(f)])
+    t = interleaved({"b": backbone, "d": heads}, ROUNDS)
+    return t["b"], t["d"]
+
+
+def _whatif_cost(teacher, frames: Store) -> tuple[float, float, float]:
+    """(S-query seconds / one-query seconds, its limit (b + S d) / (b + d), S-query frames/s)."""
+    b, d = _heads_limit(teacher, frames)
+    t = interleaved({"one": _labeller(teacher, frames, 1), "many": _labeller(teacher, frames, S)}, ROUNDS)
+    return t["many"] / t["one"], (b + S * d) / (b + d), len(frames) / t["many"]
+
+
 def run() -> list[Result]:
     torch.manual_seed(0)
     teacher = build_planner(PlannerConfig(backbone="resnet18", image_size=SIZE)).eval()
     paper = build_planner(PlannerConfig(backbone="resnet34", image_size=PAPER_SIZE)).eval()
     with tempfile.TemporaryDirectory() as tmp:
         frames, paper_frames = _frames(Path(tmp)), _frames(Path(tmp), PAPER_SIZE)
-        one = rate(_labeller(teacher, frames, 1))
-        many = rate(_labeller(teacher, frames, S))
-        naive = rate(_full_forwards(teacher, frames, S))
-        paper_ratio = rate(_labeller(paper, paper_frames, 1)) / rate(_labeller(paper, paper_frames, S))
+        cost, limit, many = _whatif_cost(teacher, frames)
+        one = rate(_labeller(teacher, frames, 1), min_seconds=1.0)
+        naive = rate(_full_forwards(teacher, frames, S), min_seconds=1.0)
+        paper_cost, paper_limit, _ = _whatif_cost(paper, paper_frames)
         vo = _vo_rate(Path(tmp))
     note = f"bev_multi resnet18 {SIZE[0]}x{SIZE[1]}, batch {BATCH}, {torch.get_num_threads()} threads"
     paper_note = f"bev_multi resnet34 {PAPER_SIZE[0]}x{PAPER_SIZE[1]}, batch {BATCH}"
-    return [Result("what-if S=10 cost / one query", one / many, "x", "<= 1.5", note),
-            Result("what-if S=10 cost / one query, paper scale", paper_ratio, "x", "<= 1.5", paper_note),
+    return [Result("what-if S=10 cost / one query", cost, "x", "", f"limit (b + S d)/(b + d) = {limit:.2f}; {note}"),
+            Result("what-if S=10 cost / its limit", cost / limit, "x", "<= 1.1", note),
+            Result("what-if S=10 cost / one query, paper scale", paper_cost, "x", "",
+                   f"limit {paper_limit:.2f}; {paper_note}"),
+            Result("what-if S=10 cost / its limit, paper scale", paper_cost / paper_limit, "x", "<= 1.1", paper_note),
             Result("label throughput, S=10", many, "frames/s", "", note),
             Result("label throughput, S=1 (no_whatif)", one, "frames/s", "", note),
             Result("shared backbone speed-up over S=10 full passes", many / naive, "x", "", note),

@@ -1,9 +1,18 @@
-"""Training: our trainer vs a raw forward/backward loop on tensors already in memory.
-(The what-if query cost is measured by bench_labelers.)"""
+"""Training: the step against the machine's limit, step variants side by side, trainer vs raw step.
+
+The limit is this machine's fp32 GEMM peak (2048^2 torch.mm, all cores) and the model's training
+FLOPs per sample (torch's flop counter, forward + backward). Step variants (today's eager step,
+fused Adam, channels_last) and the GEMM run interleaved, A B C A B C ..., and each is the median
+of its rounds, so contention from other work on the cores hits them alike. The trainer (train():
+loader, augmentation, logging) runs with the fastest variant's settings, interleaved with that
+variant's raw step; its epoch end (sums, last.pt) is timed apart, as a share of a laptop epoch. torch.compile is not among the variants: on this CPU its first
+compile of the step takes minutes, longer than a laptop-profile training (see performance.md).
+"""
 from __future__ import annotations
 
 import os
 import shutil
+import statistics
 import tempfile
 import time
 from dataclasses import replace
@@ -11,57 +20,117 @@ from dataclasses import replace
 import torch
 
 from benchmarks.harness import Result
+from benchmarks.limits import gemm_gflops, gemm_seconds, interleaved, training_flops
 from selfd.data.dataset import SampleDataset
 from selfd.data.prepare import PrepareArgs, prepare
 from selfd.data.store import Store
 from selfd.models import PlannerConfig, build_planner
-from selfd.train.loop import TrainConfig, train
+from selfd.train.loop import Hook, TrainConfig, train
 from selfd.train.losses import LossConfig, planner_loss
 
-SIZE, BATCH, STEPS = (128, 72), 32, 12  # the laptop profile's model input
+SIZE, BATCH, STEPS, ROUNDS = (128, 72), 32, 3, 3  # the laptop profile's model input
+LAPTOP_STEPS = 650 // BATCH  # steps per epoch of the laptop profile (650 samples)
+VARIANTS = {"eager (today)": dict(fused=False, channels_last=False),
+            "fused Adam": dict(fused=True, channels_last=False),
+            "fused Adam + channels_last": dict(fused=True, channels_last=True)}
 
 
-def model() -> torch.nn.Module:
+def model(channels_last: bool = False) -> torch.nn.Module:
     torch.manual_seed(0)
-    return build_planner(PlannerConfig(kind="bev_multi", backbone="resnet18", image_size=SIZE))
+    net = build_planner(PlannerConfig(kind="bev_multi", backbone="resnet18", image_size=SIZE))
+    return net.to(memory_format=torch.channels_last) if channels_last else net
 
 
-def raw_rate(batch: dict) -> float:
-    """Samples/s of forward + loss + backward + Adam on one batch already in memory."""
-    net = model()
-    opt = torch.optim.Adam(net.parameters(), 1e-3)
-    for i in range(STEPS + 2):
-        if i == 2:
-            start = time.perf_counter()
-        out = net(batch["image"], batch["speed"], batch["command"])
-        loss, _ = planner_loss(net, out, batch, LossConfig())
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    return STEPS * BATCH / (time.perf_counter() - start)
+def raw_steps(batch: dict, fused: bool, channels_last: bool):
+    """A call of STEPS forward + loss + backward + Adam steps on one batch already in memory."""
+    net = model(channels_last)
+    opt = torch.optim.Adam(net.parameters(), 1e-3, fused=fused)
+    image = batch["image"].contiguous(memory_format=torch.channels_last) if channels_last else batch["image"]
+
+    def run() -> None:
+        for _ in range(STEPS):
+            out = net(image, batch["speed"], batch["command"])
+            loss, _ = planner_loss(net, out, batch, LossConfig())
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+    run()  # warm-up: allocator, Adam state
+    return run
 
 
-def trainer_rate(dataset, out_dir: str) -> float:
+class _EpochClock(Hook):
+    """Seconds of an epoch's steps after its first, and of the epoch's end (sums, last.pt)."""
+
+    def after_step(self, state) -> None:
+        if state.epoch_step == 1:
+            self.start = time.perf_counter()
+        self.last = time.perf_counter()
+
+    def after_epoch(self, state) -> None:
+        self.steps, self.end = self.last - self.start, time.perf_counter() - self.last
+
+
+def trainer_steps(dataset, out_dir: str, channels_last: bool, ends: list[float]):
+    """A call of train() for one epoch of STEPS steps; returns the seconds of its last STEPS - 1
+    steps (loader, augmentation, logging), per STEPS steps as the raw call, and appends the epoch
+    end's seconds to `ends` (model building and model.pt happen once per training, left out)."""
     # num_workers=0 as in conf (runtime.num_workers): on 2 cores, loader processes would compete
     # with torch's threads, and a memmap store serves ~40K samples/s from the main process
-    cfg = TrainConfig(epochs=1, batch_size=BATCH, num_workers=0, seed=0, device="cpu")
-    train(model(), dataset, replace(cfg, max_steps=2), f"{out_dir}/warm")  # threads, page cache
-    start = time.perf_counter()
-    result = train(model(), dataset, replace(cfg, max_steps=STEPS), f"{out_dir}/run")
-    return result.steps * BATCH / (time.perf_counter() - start)
+    cfg = TrainConfig(epochs=1, batch_size=BATCH, num_workers=0, seed=0, device="cpu", channels_last=channels_last)
+    calls = iter(range(10 ** 6))
+
+    def run() -> float:
+        clock = _EpochClock()
+        train(model(), dataset, cfg, f"{out_dir}/run{next(calls)}", hooks=[clock])
+        ends.append(clock.end)
+        return clock.steps * STEPS / (STEPS - 1)
+    run()  # warm-up: page cache, threads
+    return run
+
+
+def _dataset(tmp: str) -> SampleDataset:
+    prepare(PrepareArgs(source="nuscenes_boston", out=f"{tmp}/store", samples=BATCH * STEPS, size=SIZE))
+    return SampleDataset(Store(f"{tmp}/store"))
 
 
 def run() -> list[Result]:
     torch.set_num_threads(os.cpu_count() or 1)  # an earlier benchmark in this process may have lowered it
     tmp = tempfile.mkdtemp()
     try:
-        prepare(PrepareArgs(source="nuscenes_boston", out=f"{tmp}/store", samples=BATCH * (STEPS + 2), size=SIZE))
-        dataset = SampleDataset(Store(f"{tmp}/store"))
+        dataset = _dataset(tmp)
         batch = {k: torch.stack([dataset[i][k] for i in range(BATCH)]) for k in dataset[0]}
-        raw, ours = raw_rate(batch), trainer_rate(dataset, tmp)
+        backbone, heads = training_flops(model(), batch)
+        fns = {name: raw_steps(batch, **v) for name, v in VARIANTS.items()}
+        fns["gemm"] = gemm_seconds()
+        step = interleaved(fns, ROUNDS)
+        gemm = gemm_gflops(step.pop("gemm"))
+        best = min(step, key=step.get)
+        ends: list[float] = []
+        fns = {"raw": raw_steps(batch, **VARIANTS[best]),
+               "trainer": trainer_steps(dataset, tmp, VARIANTS[best]["channels_last"], ends)}
+        pair = interleaved(fns, ROUNDS)
+        pair["epoch end"] = statistics.median(ends)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    threads = torch.get_num_threads()
-    return [Result("trainer / raw step", ours / raw, "ratio", ">= 0.9",
-                   f"resnet18 bev_multi {SIZE[0]}x{SIZE[1]}, batch {BATCH}, {threads} threads: "
-                   f"{ours:.1f} vs {raw:.1f} samples/s")]
+    return _results(step, best, pair, gemm, backbone, heads)
+
+
+def _results(step, best, pair, gemm, backbone, heads) -> list[Result]:
+    flops = backbone + heads
+    rate = {name: STEPS * BATCH / s for name, s in step.items()}
+    note = f"resnet18 bev_multi {SIZE[0]}x{SIZE[1]}, batch {BATCH}, {torch.get_num_threads()} threads"
+    rows = [Result("fp32 GEMM peak (2048^2 torch.mm)", gemm, "GFLOP/s", note=f"{torch.get_num_threads()} threads"),
+            Result("training FLOPs per sample, backbone", backbone / 1e9, "GFLOP", note="forward + backward"),
+            Result("training FLOPs per sample, heads", heads / 1e9, "GFLOP", note="forward + backward")]
+    for name, r in rate.items():
+        share = 100 * r * flops / 1e9 / gemm
+        rows.append(Result(f"raw step, {name}: share of GEMM peak", share, "%", ">= 75" if name == best else "",
+                           f"{r:.1f} samples/s = {r * flops / 1e9:.1f} GFLOP/s; {note}"))
+    rows.append(Result(f"fastest step ({best}) / eager", rate[best] / rate["eager (today)"], "x", "", note))
+    rows.append(Result("trainer / raw step", pair["raw"] / pair["trainer"], "ratio", ">= 0.95",
+                       f"{best}, train() incl. loader, augmentation, logging, checkpoints; {note}: "
+                       f"{STEPS * BATCH / pair['trainer']:.1f} vs {STEPS * BATCH / pair['raw']:.1f} samples/s"))
+    laptop_epoch = LAPTOP_STEPS * pair["raw"] / STEPS
+    rows.append(Result("epoch end (sums, last.pt) / a laptop epoch", 100 * pair["epoch end"] / laptop_epoch, "%",
+                       "<= 5", f"{pair['epoch end']:.2f} s vs {LAPTOP_STEPS} raw steps"))
+    return rows

@@ -251,8 +251,12 @@ def contact_kind(world: TrafficWorld, layout: np.ndarray) -> str | None:
     poles: (N, 5) boxes) or None."""
     ego = world.ego_box()
     for kind, boxes in (("vehicle", world.others), ("parked", world.parked), ("layout", layout)):
-        near = boxes[np.abs(boxes[:, :2] - ego[:2]).max(1) < 15.0] if len(boxes) else boxes
-        if len(near) and boxes_overlap(ego, near).any():
+        if len(boxes):
+            d = boxes[:, :2] - ego[:2]
+            # circumcircles apart cannot overlap: skips the separating-axis test for almost every box
+            reach = 0.5 * (np.hypot(boxes[:, 3], boxes[:, 4]) + np.hypot(ego[3], ego[4]))
+            boxes = boxes[(np.abs(d).max(1) < 15.0) & (np.hypot(d[:, 0], d[:, 1]) <= reach)]
+        if len(boxes) and boxes_overlap(ego, boxes).any():
             return kind
     return None
 

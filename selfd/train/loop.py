@@ -46,6 +46,8 @@ class TrainConfig:
     grad_clip: float | None = None  # max global grad norm
     deterministic: bool = False  # torch.use_deterministic_algorithms (warn only) + no cudnn autotune
     ddp_find_unused: bool = False  # DDP: set for models with parameters some steps leave unused
+    fused_adam: bool = True  # one Adam kernel over all parameters: the same update up to rounding
+    log_every: int = 16  # steps between host syncs: metrics reach the host, the loss is checked finite
     lr_schedule: str = "constant"  # or "cosine": decay to 0 over the run's steps (not in the paper)
 
 
@@ -69,7 +71,7 @@ class LoopState:
     epoch: int = 0  # epochs finished
     epoch_step: int = 0  # steps done in the current epoch
     step: int = 0  # steps done overall
-    metrics: dict[str, float] = field(default_factory=dict)  # the last step's
+    metrics: dict[str, float] = field(default_factory=dict)  # the last synced step's (every log_every)
     sums: dict[str, float] = field(default_factory=dict)  # of the current epoch's step metrics
     history: list[dict[str, float]] = field(default_factory=list)
 
@@ -110,11 +112,33 @@ def _seed_global_rng(seed: int, device: torch.device) -> None:
         torch.cuda.default_generators[device.index].manual_seed(seed)
 
 
-def _to_device(batch: dict, device: torch.device, channels_last: bool) -> dict:
-    out = {k: v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
-    if channels_last:
-        out["image"] = out["image"].contiguous(memory_format=torch.channels_last)
-    return out
+def _to_device(batch: dict, device: torch.device) -> dict:
+    return {k: v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+
+
+def _memory_format(cfg: TrainConfig, device: torch.device) -> torch.memory_format:
+    """channels_last when asked, and always for bf16 on CUDA (tensor cores want NHWC)."""
+    fast = cfg.channels_last or (cfg.amp and device.type == "cuda")
+    return torch.channels_last if fast else torch.contiguous_format
+
+
+def _adam(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
+    """Adam, fused where asked and torch has a fused kernel for every parameter."""
+    params = list(model.parameters())
+    fused = cfg.fused_adam and all(p.device.type in ("cpu", "cuda") and p.dtype.is_floating_point for p in params)
+    return torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay, fused=fused or None)
+
+
+def _host_rows(pending: list[tuple[int, torch.Tensor, dict]]) -> list[tuple[int, float, dict]]:
+    """Pending (step, loss, metrics) with their tensors copied to the host in one transfer."""
+    tensors = [v.detach().float().reshape(()) for _, loss, m in pending for v in (loss, *m.values())
+               if isinstance(v, torch.Tensor)]
+    host = iter(torch.stack(tensors).tolist() if tensors else ())
+    rows = []
+    for step, loss, m in pending:
+        values = [next(host) if isinstance(v, torch.Tensor) else float(v) for v in (loss, *m.values())]
+        rows.append((step, values[0], dict(zip(m, values[1:]))))
+    return rows
 
 
 def _epoch_means(sums: dict, steps: int, ctx: DistContext) -> dict[str, float]:
@@ -138,25 +162,37 @@ class _Run:
     total: int
     autocast_on: bool
     hooks: Sequence[Hook]
+    memory_format: torch.memory_format = torch.contiguous_format
     t0: float = 0.0  # set when the first step starts
     done: int = 0  # samples this rank trained on in this call
+    pending: list = field(default_factory=list)  # (step, loss, metrics) not yet synced to the host
 
     def rate(self) -> float:
         return self.done * self.ctx.world_size / max(time.perf_counter() - self.t0, 1e-9)
 
 
-def _train_step(state: LoopState, run: _Run, batch: dict) -> dict[str, float]:
+def _sync(state: LoopState, run: _Run) -> None:
+    """Bring the pending steps' metrics to the host: stop at the first non-finite loss, add to the sums."""
+    for step, value, metrics in _host_rows(run.pending):
+        if not math.isfinite(value):
+            raise SelfdError(f"{state.out_dir}: loss is {value} at step {step}")
+        for k, v in metrics.items():
+            state.sums[k] = state.sums.get(k, 0.0) + v
+        state.metrics = metrics
+    run.pending.clear()
+
+
+def _train_step(state: LoopState, run: _Run, batch: dict) -> None:
     cfg, ctx = state.cfg, run.ctx
     seed = _step_seed(cfg.seed, state.step, ctx.rank)
     _seed_global_rng(seed, ctx.device)
-    batch = _to_device(batch, ctx.device, cfg.channels_last)
-    batch["image"] = photometric(batch["image"], cfg.augment, seed)
+    batch = _to_device(batch, ctx.device)
+    # after the jitter, whose output is contiguous whatever its input
+    batch["image"] = photometric(batch["image"], cfg.augment, seed).contiguous(memory_format=run.memory_format)
     with torch.autocast(ctx.device.type, dtype=torch.bfloat16, enabled=run.autocast_on):
         out = run.net(batch["image"], batch["speed"], batch["command"])
         loss, metrics = run.loss_fn(state.model, out, batch, run.loss_cfg)
-    value = float(loss.detach())
-    if not math.isfinite(value):
-        raise SelfdError(f"{state.out_dir}: loss is {value} at step {state.step + 1}")
+    run.pending.append((state.step + 1, loss.detach(), metrics))
     state.optimizer.zero_grad(set_to_none=True)
     for group in state.optimizer.param_groups:
         group["lr"] = lr_at(cfg, state.step, run.total)
@@ -164,7 +200,6 @@ def _train_step(state: LoopState, run: _Run, batch: dict) -> dict[str, float]:
     if cfg.grad_clip:
         torch.nn.utils.clip_grad_norm_(state.model.parameters(), cfg.grad_clip)
     state.optimizer.step()
-    return {k: float(v) for k, v in metrics.items()}
 
 
 def _default_loss(loss_fn, loss_cfg):
@@ -175,10 +210,10 @@ def _default_loss(loss_fn, loss_cfg):
 
 
 def _setup(model, cfg, out_dir, n, ctx, init_weights) -> LoopState:
-    model.to(ctx.device, memory_format=torch.channels_last if cfg.channels_last else torch.preserve_format)
+    model.to(ctx.device, memory_format=_memory_format(cfg, ctx.device))
     if init_weights is not None:
         load_model_weights(model, init_weights)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    opt = _adam(model, cfg)
     state = LoopState(model, opt, cfg, out_dir, rank=ctx.rank)
     if (out_dir / LAST).is_file():
         restore_training_state(state, out_dir / LAST, n)
@@ -190,7 +225,7 @@ def train(model: torch.nn.Module, dataset, cfg: TrainConfig, out_dir: str | Path
           init_weights: str | Path | None = None) -> TrainResult:
     """Train `model` on `dataset` (protocol batches); resumes from out_dir/last.pt when present.
 
-    loss_fn(model, out, batch, loss_cfg) -> (loss, {name: float}); default planner_loss.
+    loss_fn(model, out, batch, loss_cfg) -> (loss, {name: float or 0-d tensor}); default planner_loss.
     init_weights: a checkpoint whose model weights start the run (fine-tuning), not its optimiser.
     """
     out_dir = Path(out_dir)
@@ -217,6 +252,7 @@ def train(model: torch.nn.Module, dataset, cfg: TrainConfig, out_dir: str | Path
 
 
 def _save_last(state: LoopState, run: _Run) -> None:
+    _sync(state, run)  # a checkpoint holds every step's sums, and never a non-finite step
     if run.ctx.is_main:
         save_checkpoint(training_state(state, run.n, run.loss_cfg), state.out_dir / LAST)
 
@@ -228,13 +264,13 @@ def _run_epoch(state: LoopState, run: _Run) -> None:
     bar = tqdm(total=run.per_epoch, initial=state.epoch_step, desc=f"epoch {state.epoch + 1}/{cfg.epochs}",
                disable=None if run.ctx.is_main else True, leave=False, dynamic_ncols=True)
     for batch in run.loader:
-        state.metrics = _train_step(state, run, batch)
+        _train_step(state, run, batch)
         state.step, state.epoch_step = state.step + 1, state.epoch_step + 1
         run.done += len(batch["image"])
-        for k, v in state.metrics.items():
-            state.sums[k] = state.sums.get(k, 0.0) + v
-        bar.set_postfix(loss=f"{state.sums.get('loss', 0.0) / state.epoch_step:.4f}",
-                        samples_s=f"{run.rate():.0f}", refresh=False)
+        if state.step % max(cfg.log_every, 1) == 0:  # no per-step host sync
+            _sync(state, run)
+            bar.set_postfix(loss=f"{state.sums.get('loss', 0.0) / state.epoch_step:.4f}",
+                            samples_s=f"{run.rate():.0f}", refresh=False)
         bar.update()
         if cfg.checkpoint_every_steps and state.step % cfg.checkpoint_every_steps == 0:
             _save_last(state, run)
@@ -242,6 +278,7 @@ def _run_epoch(state: LoopState, run: _Run) -> None:
             h.after_step(state)
         if state.step >= run.total:
             break
+    _sync(state, run)  # the epoch's sums are complete
     bar.close()
 
 
@@ -257,7 +294,7 @@ def _run(model, dataset, cfg, out_dir, loss_fn, loss_cfg, hooks, init_weights, c
     per_epoch = steps_per_epoch(n, cfg.batch_size)
     total = cfg.epochs * per_epoch if cfg.max_steps is None else min(cfg.max_steps, cfg.epochs * per_epoch)
     run = _Run(ctx, net, loader, loss_fn, loss_cfg, n, per_epoch, total,
-               cfg.amp and ctx.device.type == "cuda", hooks)
+               cfg.amp and ctx.device.type == "cuda", hooks, _memory_format(cfg, ctx.device))
     model.train()
     for h in hooks:
         h.before_train(state)

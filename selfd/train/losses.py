@@ -44,7 +44,7 @@ def plan_l1(net, out: dict, waypoints: torch.Tensor, command: torch.Tensor) -> t
 
 
 def planner_loss(model, out: dict, batch: dict, cfg: LossConfig) -> tuple[torch.Tensor, dict]:
-    """(loss, {"loss", "plan_l1", "quality_bce"}) over the labelled rows of `batch`."""
+    """(loss, {"loss", "plan_l1", "quality_bce"} as 0-d tensors) over the labelled rows of `batch`."""
     net = getattr(model, "module", model)  # unwrap DistributedDataParallel
     device = out["waypoints"].device
     waypoints = batch["waypoints"].to(device)
@@ -57,5 +57,6 @@ def planner_loss(model, out: dict, batch: dict, cfg: LossConfig) -> tuple[torch.
     plan_loss = torch.where(labelled, plan, 0.0).sum() / count
     quality_loss = torch.where(labelled, bce, 0.0).sum() / count
     loss = plan_loss + cfg.lambda_quality * quality_loss
-    stats = {"loss": loss.item(), "plan_l1": plan_loss.item(), "quality_bce": quality_loss.item()}
+    # 0-d tensors, not floats: the loop brings them to the host every few steps, not every step
+    stats = {"loss": loss.detach(), "plan_l1": plan_loss.detach(), "quality_bce": quality_loss.detach()}
     return loss, stats
