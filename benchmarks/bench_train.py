@@ -128,7 +128,7 @@ def _results(step, best, pair, gemm, backbone, heads) -> list[Result]:
                            f"{r:.1f} samples/s = {r * flops / 1e9:.1f} GFLOP/s; {note}"))
     rows.append(Result(f"fastest step ({best}) / eager", rate[best] / rate["eager (today)"], "x", "", note))
     rows.append(Result("trainer / raw step", pair["raw"] / pair["trainer"], "ratio", ">= 0.95",
-                       f"{best}, train() incl. loader, augmentation, logging, checkpoints; {note}: "
+                       f"{best}, train() incl. loader, augmentation, logging (epoch end apart); {note}: "
                        f"{STEPS * BATCH / pair['trainer']:.1f} vs {STEPS * BATCH / pair['raw']:.1f} samples/s"))
     laptop_epoch = LAPTOP_STEPS * pair["raw"] / STEPS
     rows.append(Result("epoch end (sums, last.pt) / a laptop epoch", 100 * pair["epoch end"] / laptop_epoch, "%",
