@@ -147,10 +147,15 @@ def test_rows_without_their_video_or_not_from_video_are_clear_errors(boston_scen
 
 
 def test_measure_against_web_truth(tmp_path):
-    folder = write_web_videos(tmp_path / "web", WebSpec(hours=1.0, seconds_per_hour=60, image_size=(64, 36)))
+    """One web minute is clips of 20-30 s (3 at seed 0); every clip is measured at 2 fps over the
+    frames whose 2.5 s horizon its truth covers."""
+    spec = WebSpec(hours=1.0, seconds_per_hour=60, image_size=(64, 36))
+    folder = write_web_videos(tmp_path / "web", spec)
     error = measure_vo(folder, VOConfig(max_corners=100))
-    t = np.load(folder / "web_00000.truth.npz")["t"]
-    assert error.videos == 1 and error.frames == len(np.arange(0.0, t[-1] - 2.5, 0.5))  # 2 fps
+    ends = [np.load(folder / f"web_{i:05d}.truth.npz")["t"][-1] for i in range(spec.scenes)]
+    assert spec.scenes >= 2 and error.videos == spec.scenes == len(list(folder.glob("*.mp4")))
+    assert error.frames == sum(len(np.arange(0.0, end - 2.5, 0.5)) for end in ends)
+    assert sum(error.by_time_of_day[k]["frames"] for k in error.by_time_of_day) == error.frames
     values = [error.speed_mae, error.ade, error.fde, error.yaw_rate_mae, error.true_speed]
     assert np.isfinite(values).all() and error.ade <= error.fde + 1e-9
     assert 0 <= error.command_accuracy <= 1 and error.true_speed > 1.0

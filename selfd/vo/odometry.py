@@ -8,9 +8,11 @@ A web video's camera is unknown, so the intrinsic (HFOV) and the height are assu
 errors they cause are measured on the web preset by `selfd.vo.measure` (see its docstring).
 Known weaknesses, seen there: at night the lit road is the headlight pool, whose only texture
 is sensor noise, so the metric steps collapse and speed is underestimated; LK starts from the
-previous step's prediction and tends to stay near it on weak texture, so the first ~0.5 s of
-a video and sudden speed changes are underestimated; a wrong assumed height scales every
-distance by the same factor. Cars do not slide: the travel direction is the heading turned by
+previous step's prediction and tends to stay near it on weak texture, so the first ~3 s of
+a video (steps ~0.5 of the true 0.8 m at 8 m/s, rising to ~0.75) and sudden speed changes are
+underestimated; a wrong assumed height scales every distance by the same factor, and a pitch
+error of 1 deg scales near road distances by ~20 % (the chunk pitch varies that much between
+renderings of one drive). Cars do not slide: the travel direction is the heading turned by
 half the step's yaw, which ignores the camera's (unknown) offset from the rear axle.
 """
 from __future__ import annotations
