@@ -95,8 +95,8 @@ def test_rerun_computes_nothing_and_the_report_shows_the_table(table_sweep, tmp_
     assert again.skipped == 4 and not again.logged and again.counts.stages == 0
     assert not [e for e in cache.events()[before:] if e["event"] in ("started", "computed")]
     assert count(cache, "computed", "train") == 6  # cil, the teacher, two pre-trained and fine-tuned students
-    build_report(f"sqlite:///{root / 'mlflow.db'}", tmp_path)
-    table = (tmp_path / "closed_loop.md").read_text()
+    build_report(f"sqlite:///{root / 'mlflow.db'}", tmp_path, profile="smoke")
+    table = (tmp_path / "smoke" / "closed_loop.md").read_text()
     assert "runs 4" in table and "selfd_town1_2" in table and "No runs yet" not in table
 
 

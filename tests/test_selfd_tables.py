@@ -89,15 +89,17 @@ def test_label_stage_records_what_it_kept_and_draws_the_what_if_figure(smoke_swe
 
 def test_report_of_the_smoke_tables(smoke_sweeps, tmp_path):
     _, root = smoke_sweeps
-    written = {p.name for p in build_report(f"sqlite:///{root / 'mlflow.db'}", tmp_path)}
+    out = tmp_path / "smoke"  # a profile other than the default reports into its own folder
+    written = {p.name for p in build_report(f"sqlite:///{root / 'mlflow.db'}", tmp_path, profile="smoke")}
     assert {"whatif.png", "hours.png", "pseudo_labeling.md", "initial_dataset.tex"} <= written
-    assert (tmp_path / "whatif.png").read_bytes()[:4] == b"\x89PNG"
-    index = (tmp_path / "index.md").read_text()
-    assert "largest at night" in index  # smoke val splits (8 frames) may hold no night frame
-    for claim in ("every target", "no clear gain", "worst pre-trained", "second iteration", "falls with hours"):
+    assert (out / "whatif.png").read_bytes()[:4] == b"\x89PNG"
+    assert not (tmp_path / "index.md").exists()  # the default profile's report is left alone
+    index = (out / "index.md").read_text()
+    assert "lowers the night ADE" in index  # smoke val splits (8 frames) may hold no night frame
+    for claim in ("on every target", "without what-if", "worst pre-trained", "second iteration", "most hours"):
         line = next(ln for ln in index.splitlines() if claim in ln)
         assert "not run yet" not in line, line
-    table = (tmp_path / "pseudo_labeling.md").read_text()
+    table = (out / "pseudo_labeling.md").read_text()
     assert "finetuned_whatif_uniform" in table and "whatif.png" in table
 
 

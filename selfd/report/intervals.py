@@ -85,8 +85,15 @@ def bootstrap(a: Cell, b: Cell, paired: bool = True, draws: int = DRAWS, seed: i
     scenes_b = scenes_a if paired else counts(rng, b.values.shape[1], draws)
     ma, mb = means(a, seeds, scenes_a), means(b, seeds, scenes_b)
     fa, fb = means(a, one, np.ones((1, a.values.shape[1])))[0], means(b, one, np.ones((1, b.values.shape[1])))[0]
-    return Interval(fa - fb, *_bounds(ma - mb), fa / fb - 1, *_bounds(ma / mb - 1),
+    with np.errstate(divide="ignore", invalid="ignore"):  # a zero base has no relative difference
+        rel = ma / mb - 1
+    return Interval(fa - fb, *_bounds(ma - mb), _rel(fa - fb, fb), *_bounds(rel),
                     float(np.nanstd(ma - mb, ddof=1)), "scene bootstrap")
+
+
+def _rel(x: float, base: float) -> float:
+    """x relative to base; NaN where the base is 0 (e.g. a collision rate of 0)."""
+    return x / base if base else math.nan
 
 
 def over_seeds(a, b) -> Interval:
@@ -96,13 +103,14 @@ def over_seeds(a, b) -> Interval:
     diff = float(d.mean())
     se = float(d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else math.nan
     half = t975(len(d) - 1) * se if len(d) > 1 else math.nan
-    return Interval(diff, diff - half, diff + half, diff / base, (diff - half) / base, (diff + half) / base,
-                    se, "t over seeds")
+    return Interval(diff, diff - half, diff + half, _rel(diff, base), _rel(diff - half, base),
+                    _rel(diff + half, base), se, "t over seeds")
 
 
 def point(a: float, b: float) -> Interval:
     """Exact numbers (the paper's): the interval is the point itself."""
-    return Interval(a - b, a - b, a - b, a / b - 1, a / b - 1, a / b - 1, math.nan, "point")
+    rel = _rel(a - b, b)
+    return Interval(a - b, a - b, a - b, rel, rel, rel, math.nan, "point")
 
 
 def decide(lo: float, hi: float, threshold: float = 0.0) -> int:
