@@ -6,11 +6,11 @@ install:  ## torch/torchvision pinned to releases this machine has on disk
 	$(PY) -m pip install "torch==2.14.1" "torchvision==0.29.1"
 	$(PY) -m pip install -e ".[dev]"
 
-test:  ## fast tests plus smoke-profile end-to-end runs (what CI runs)
-	$(PY) -m pytest -q
+test:  ## fast tests plus smoke-profile end-to-end runs (what CI runs); a test file per worker, 2 workers
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 test-all:  ## everything, including the slow end-to-end tests
-	$(PY) -m pytest -q -m "slow or not slow"
+	$(PY) -m pytest -q -n 2 --dist loadfile -m "slow or not slow"
 
 bench:  ## performance benchmarks -> reports/performance.md
 	$(PY) -m benchmarks

@@ -172,6 +172,7 @@ def cue_samples(n: int):
     return image, speed, command, torch.stack([x, y], -1)
 
 
+@pytest.mark.slow  # ~50 s of training; test_train covers the loop at smoke
 def test_small_planner_overfits_structured_samples(n=32):
     """~60 Adam steps on one core (about 20 s): the whole pipeline can learn."""
     torch.manual_seed(0)

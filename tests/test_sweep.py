@@ -149,6 +149,7 @@ def test_killed_worker_fails_its_cells_and_a_rerun_finishes_them(tmp_path):
     no_half_entries(cache)
 
 
+@pytest.mark.slow  # ~30 s; the local executor runs every smoke table
 def test_processes_executor_shares_stages_across_tables(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     result = sweep(["+table=all", *SMOKE, "rows=[bev_none,nuscenes_singapore]", "targets=[nuscenes_singapore]",
@@ -165,6 +166,7 @@ def test_processes_executor_shares_stages_across_tables(tmp_path, monkeypatch):
     assert stats["nuscenes_singapore/all/total_scenes"] == 2  # one scene per split at smoke size
 
 
+@pytest.mark.slow  # ~35 s of submitit start-up
 def test_submitit_local_executor_runs_a_cell(tmp_path, monkeypatch):
     pytest.importorskip("submitit")
     monkeypatch.chdir(tmp_path)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import random
 import signal
 import socket
 import subprocess
@@ -208,10 +209,10 @@ def test_a_dead_forked_worker_s_cell_is_ended_by_its_parent(uri):
 
 
 @pytest.mark.parametrize("content, message", [
-    (os.urandom(4096), "not an MLflow/SQLite database"),
+    (random.Random(0).randbytes(4096), "not an MLflow/SQLite database"),  # seeded: test ids must not vary
     (b"SQLite format 3\x00" + b"garbage" * 100, "not an MLflow/SQLite database"),  # past the header
     (None, "not a file"),
-])
+], ids=["random-bytes", "sqlite-header-then-garbage", "a-folder"])
 def test_a_database_that_cannot_work_is_one_line_naming_it(content, message, tmp_path):
     db = tmp_path / "mlflow.db"
     if content is None:

@@ -149,6 +149,7 @@ def test_rows_without_their_video_or_not_from_video_are_clear_errors(boston_scen
         video_odometry(tmp_path / "bad.mp4")
 
 
+@pytest.mark.slow  # ~25 s of rendering and VO over three clips
 def test_measure_against_web_truth(tmp_path):
     """One web minute is clips of 20-30 s (3 at seed 0); every clip is measured at 2 fps over the
     frames whose 2.5 s horizon its truth covers."""
