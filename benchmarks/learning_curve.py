@@ -80,6 +80,7 @@ def merge(path: Path, points: list[dict]) -> list[dict]:
 
 def plot(rows: list[dict], path: Path) -> None:
     import matplotlib
+    import matplotlib.ticker
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -94,6 +95,9 @@ def plot(rows: list[dict], path: Path) -> None:
                 label=f"image gate: {GATE} x blind ({label})")
         ax.plot(seen, [p["blind_ade"] for p in pts], "kx", label="blind (speed + command, no image)")
     ax.set_xscale("log")
+    ticks = sorted({p["train_frames"] * p["epochs"] for p in rows})
+    ax.set_xticks(ticks, [f"{t / 1000:.1f}K" for t in ticks])
+    ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())  # only the measured points
     ax.set_xlabel("training samples seen (train frames x epochs)")
     ax.set_ylabel("ADE on the source's val split (m)")
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
