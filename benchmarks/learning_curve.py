@@ -27,7 +27,8 @@ from selfd.stages.prepare import open_store
 from selfd.sweep.build import supervised
 from selfd.sweep.config import compose_config
 from selfd.sweep.recipes import blind
-from selfd.sweep.run import Settings, run_nodes
+from selfd.sweep.run import Settings
+from selfd.sweep.single import compute
 
 GATE = 0.8  # the image gate: baseline ADE <= GATE x blind ADE on the source's val split
 OUT = Path(__file__).resolve().parent.parent / "reports" / "learning_curve"
@@ -51,11 +52,7 @@ def measure(scale: float, epochs: int, overrides: list[str]) -> dict:
     cfg["targets"] = [cfg["source"]]  # the source's own val split: never a target
     settings = Settings.from_config(cfg)
     plans = {"bev_planner": supervised(cfg, "bev_planner"), "blind": blind(cfg, "blind")}
-    counts = run_nodes([n for p in plans.values() for n in p.nodes.values()], settings)
-    if counts.failures:
-        node, error = counts.failures[0]
-        raise SelfdError(f"{node.label}: {error}")
-    cache = Cache(settings.cache_dir)
+    cache = compute([n for p in plans.values() for n in p.nodes.values()], settings)
     train = plans["bev_planner"].nodes["train"]
     frames = len(open_store(cache.path(plans["bev_planner"].nodes[f"prepare.{cfg['source']}.train"].ref)))
     return {"scale": scale, "epochs": epochs, "seed": cfg["seed"], "profile": cfg["profile"]["name"],
@@ -72,7 +69,7 @@ def _key(p: dict) -> str:
 def merge(path: Path, points: list[dict]) -> list[dict]:
     old = json.loads(path.read_text()) if path.is_file() else []
     merged = {_key(p): p for p in old + points}
-    rows = sorted(merged.values(), key=lambda p: (_key(p)))
+    rows = sorted(merged.values(), key=_key)
     with atomic_write(path) as f:
         json.dump(rows, f, indent=1)
     return rows

@@ -33,3 +33,11 @@ def module_sweeps(tmp_path_factory):
         finally:
             os.chdir(cwd)
     return sweep_in
+
+
+def tables_root(tmp_path_factory, name: str, architecture_yaml: str) -> tuple:
+    """(root, uri): a fresh folder whose tables/architecture.yaml is given, and an MLflow URI in it."""
+    root = tmp_path_factory.mktemp(name)
+    (root / "tables").mkdir()
+    (root / "tables" / "architecture.yaml").write_text(architecture_yaml)
+    return root, f"sqlite:///{root}/mlflow.db"

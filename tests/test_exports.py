@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 import yaml
 
+from conftest import tables_root
 from selfd.cli import run
 from selfd.errors import SelfdError
 from selfd.report import __main__ as report_cli
@@ -56,10 +57,7 @@ def _log_runs(uri, tmp):
 
 @pytest.fixture(scope="module")
 def db(tmp_path_factory):
-    root = tmp_path_factory.mktemp("exports")
-    (root / "tables").mkdir()
-    (root / "tables" / "architecture.yaml").write_text(TABLES)
-    uri = f"sqlite:///{root}/mlflow.db"
+    root, uri = tables_root(tmp_path_factory, "exports", TABLES)
     _log_runs(uri, root)
     return uri, root
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
+from conftest import tables_root
 from selfd.errors import SelfdError
 from selfd.report.__main__ import main
 from selfd.report.aggregate import latest_per_cell
@@ -65,10 +66,7 @@ def _log_tables(uri):
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
-    root = tmp_path_factory.mktemp("report")
-    (root / "tables").mkdir()
-    (root / "tables" / "architecture.yaml").write_text(TABLE_CONF)
-    uri = f"sqlite:///{root}/mlflow.db"
+    root, uri = tables_root(tmp_path_factory, "report", TABLE_CONF)
     _log_tables(uri)
     build_report(uri, root / "reports", root / "tables", profile="paper")
     written = build_report(uri, root / "reports", root / "tables", profile="smoke")

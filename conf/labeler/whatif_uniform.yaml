@@ -1,4 +1,4 @@
-# Pseudo-labelers (selfd/labelers/label.py LabelerConfig; DESIGN.md section 8). SelfD's default:
+# Pseudo-labelers (selfd/labelers/label.py LabelerConfig; docs/ARCHITECTURE.md, Pseudo-labelers). SelfD's default:
 # S what-if queries per frame, speed ~ U[0, v_max], command ~ U{left, forward, right}.
 name: whatif_uniform
 queries: 10                  # S (the paper does not give it)

@@ -1,4 +1,4 @@
-"""Pseudo-labelled sets (DESIGN.md §4): labels only, pointing at an unlabelled store's frames.
+"""Pseudo-labelled sets (docs/ARCHITECTURE.md, Stores): labels only, pointing at an unlabelled store's frames.
 
 A set is a directory written under a temporary name and renamed when complete (as a store):
   labels.parquet  one row per pseudo-label: frame (row in the source store), query (0..S-1),

@@ -1,4 +1,5 @@
-"""The prepared-sample store (DESIGN.md §4): frame shards, index.parquet, agents.npy, manifest.json.
+"""The prepared-sample store: frame shards, index.parquet, agents.npy, manifest.json
+(docs/ARCHITECTURE.md, Stores).
 
 A store is written into a temporary sibling directory and renamed to its path only on a
 clean close, so a directory at `path` whose files match its manifest is complete. The
@@ -26,6 +27,7 @@ import pandas as pd
 import selfd
 from selfd.data.schema import AGENT_FIELDS, COMMANDS, K, META_COLUMNS, Sample
 from selfd.errors import SelfdError
+from selfd.process import pid_alive
 
 FORMAT = "selfd-store/1"
 MANIFEST, INDEX, AGENTS = "manifest.json", "index.parquet", "agents.npy"
@@ -94,16 +96,6 @@ def _check_target(path: Path, overwrite: bool) -> None:
         raise SelfdError(f"{path}: a complete store already exists (pass overwrite=True to replace it)")
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True  # another user's process
-    return True
-
-
 def _temp_name(path: Path) -> Path:
     return path.with_name(f"{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}-{socket.gethostname()}")
 
@@ -114,7 +106,7 @@ def remove_stale_temps(path: Path) -> list[Path]:
     for tmp in path.parent.glob(f"{glob.escape(path.name)}.tmp-*"):
         pid, _, rest = tmp.name[len(path.name) + len(".tmp-"):].partition("-")
         host = rest.partition("-")[2]
-        if pid.isdigit() and host in ("", socket.gethostname()) and not _alive(int(pid)) and tmp.is_dir():
+        if pid.isdigit() and host in ("", socket.gethostname()) and not pid_alive(int(pid)) and tmp.is_dir():
             shutil.rmtree(tmp, ignore_errors=True)
             removed.append(tmp)
     return removed

@@ -1,4 +1,5 @@
-"""Pseudo-labelers (DESIGN.md §8): what-if (uniform, prior), no-what-if (VO inputs), VO labels."""
+"""Pseudo-labelers: what-if (uniform, prior), no-what-if (VO inputs), VO labels
+(docs/ARCHITECTURE.md, Pseudo-labelers)."""
 from selfd.labelers.label import LABELERS, LabelerConfig, label, quality_filter, teacher_labels
 from selfd.labelers.sampling import prior_queries, source_distribution, uniform_queries
 

@@ -1,4 +1,4 @@
-"""Pipeline stages and their content-addressed cache (DESIGN.md section 9).
+"""Pipeline stages and their content-addressed cache (docs/ARCHITECTURE.md, Stages and the cache).
 
 Importing this package registers every stage. Adding one is a function decorated with
 `@stage(name, version)` in its own module, imported here.

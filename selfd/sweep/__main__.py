@@ -6,7 +6,7 @@
     python -m selfd.sweep +table=architecture 'rows=[bev_none,cil_baseline]'
     python -m selfd.sweep +table=architecture data=real data.roots.nuscenes=/data/nuscenes
 
-One Hydra app, not Hydra multirun (DESIGN.md section 12): every cell is composed with the
+One Hydra app, not Hydra multirun (docs/ARCHITECTURE.md, One Hydra app): every cell is composed with the
 compose API and the stage graph is scheduled by selfd.sweep itself. Overrides on the command
 line apply to every row and win over the table's own. Cells already FINISHED in MLflow are
 skipped, so a rerun (or a rerun after a kill) does only what is missing.

@@ -17,6 +17,7 @@ import uuid
 from pathlib import Path
 
 from selfd.errors import SelfdError
+from selfd.process import pid_alive
 from selfd.tracking.params import clean_tags, clip, flatten_params, git_commit, MAX_TAG_VALUE
 
 DEFAULT_URI = "sqlite:///mlflow.db"
@@ -80,16 +81,6 @@ def _store(uri: str):
         raise
     except Exception as exc:
         raise store_error(uri, exc) from exc
-
-
-def pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # another user's process
-        return True
-    return True
 
 
 def _client(uri: str):
