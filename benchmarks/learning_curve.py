@@ -57,13 +57,20 @@ def measure(scale: float, epochs: int, overrides: list[str]) -> dict:
     frames = len(open_store(cache.path(plans["bev_planner"].nodes[f"prepare.{cfg['source']}.train"].ref)))
     return {"scale": scale, "epochs": epochs, "seed": cfg["seed"], "profile": cfg["profile"]["name"],
             "image_size": list(cfg["profile"]["image_size"]), "backbone": cfg["profile"]["backbone"],
+            "lr_schedule": cfg["train"]["lr_schedule"],
             "train_frames": frames, "train_wall_s": cache.manifest(train.ref).get("wall_s"),
             "ade": _ade(cache, plans["bev_planner"], cfg["source"]),
             "blind_ade": _ade(cache, plans["blind"], cfg["source"])}
 
 
+def _setting(p: dict) -> str:
+    """The model and recipe a point was measured with (one line of the figure)."""
+    return (f"{p['backbone']} {p['image_size'][0]}x{p['image_size'][1]} "
+            f"{p.get('lr_schedule', 'constant')} lr")
+
+
 def _key(p: dict) -> str:
-    return f"{p['profile']} {p['backbone']} {p['image_size'][0]}x{p['image_size'][1]} s{p['scale']} e{p['epochs']} seed{p['seed']}"
+    return f"{p['profile']} {_setting(p)} s{p['scale']} e{p['epochs']} seed{p['seed']}"
 
 
 def merge(path: Path, points: list[dict]) -> list[dict]:
@@ -82,11 +89,9 @@ def plot(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    for setting in sorted({(p["profile"], p["backbone"], tuple(p["image_size"])) for p in rows}):
-        pts = sorted((p for p in rows if (p["profile"], p["backbone"], tuple(p["image_size"])) == setting),
-                     key=lambda p: p["train_frames"] * p["epochs"])
+    for label in sorted({_setting(p) for p in rows}):
+        pts = sorted((p for p in rows if _setting(p) == label), key=lambda p: p["train_frames"] * p["epochs"])
         seen = [p["train_frames"] * p["epochs"] for p in pts]
-        label = f"{setting[1]} {setting[2][0]}x{setting[2][1]}"
         ax.plot(seen, [p["ade"] for p in pts], "o-", label=f"BEV planner ({label})")
         ax.plot(seen, [GATE * p["blind_ade"] for p in pts], "k--", lw=1,
                 label=f"image gate: {GATE} x blind ({label})")

@@ -13,8 +13,8 @@ import pytest
 from selfd.report import intervals
 from selfd.report.aggregate import runs_to_long, summarize
 from selfd.report.claims import (CLAIMS, FAILS, Claim, HOLDS, NOT_RUN, UNRESOLVED, best_of, better,
-                                 better_on_every_target, domain_shift, image_gate, judge, no_clear_gain,
-                                 resolution)
+                                 better_on_every_target, domain_shift, image_gate, judge, night_harder,
+                                 no_clear_gain, resolution)
 from selfd.report.layouts import BY_NAME
 from selfd.report.paired import TableData, compare, table_data
 from selfd.report.paper import load_paper, paper_cells
@@ -210,3 +210,28 @@ def test_every_claim_holds_on_the_papers_numbers():
         for claim, verdict in zip(claims, judge(claims, _paper_data(table))):
             unprinted = claim.gate or table == "hours" or claim.text.startswith("The domain shift")
             assert verdict.status == (NOT_RUN if unprinted else HOLDS), (claim.text, verdict)
+
+
+def _day_night_runs(night_offset: float, seeds=(0, 1, 2)) -> pd.DataFrame:
+    """bev_planner runs with 30 day and 12 night scenes per target (disjoint scenes)."""
+    rng, records = np.random.default_rng(3), []
+    for seed in seeds:
+        rec = {"run_id": f"b-{seed}", "start_time": seed, "tags.row": "bev_planner", "tags.seed": str(seed),
+               "tags.profile": "smoke", "tags.data": "synthetic", "scenes": {}}
+        for target in ("nuscenes_singapore", "waymo"):
+            rec["scenes"][target] = {}
+            for subset, n, offset in (("day", 30, 0.0), ("night", 12, night_offset)):
+                values = 1.0 + offset + 0.1 * rng.standard_normal(n)
+                rec[f"metrics.{target}/{subset}/ade"] = float(values.mean())
+                rec["scenes"][target][subset] = {f"{subset}-{i}": {"ade": float(v), "n": 8}
+                                                 for i, v in enumerate(values)}
+        records.append(rec)
+    return pd.DataFrame(records)
+
+
+@pytest.mark.parametrize("offset, status", [(0.5, HOLDS), (-0.5, FAILS), (0.0, UNRESOLVED)])
+def test_night_harder_compares_disjoint_day_and_night_scenes(offset, status):
+    data = _data(_day_night_runs(offset), BY_NAME["harsh"])
+    verdict = night_harder("bev_planner", ("nuscenes_singapore", "waymo"))(data)
+    assert verdict.status == status, verdict
+    assert "Day" in verdict.evidence or "day" in verdict.evidence

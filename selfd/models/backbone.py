@@ -2,6 +2,9 @@
 
 Weights are never downloaded: the network is built with `weights=None` and, when asked,
 ImageNet weights are read from a user-given state_dict file (as torchvision saves them).
+`resnet18_w16` / `resnet18_w32` are ResNet-18 with base width 16 / 32 instead of 64 (1/16 and
+1/4 of its FLOPs): the CPU profiles' backbones, sized by the learning curve
+(docs/ARCHITECTURE.md, "Profiles"); they have no ImageNet weights.
 """
 from __future__ import annotations
 
@@ -10,10 +13,37 @@ from pathlib import Path
 import torch
 import torchvision
 from torch import nn
+from torchvision.models.resnet import BasicBlock
 
 from selfd.errors import SelfdError
 
-BACKBONES = {"resnet18": torchvision.models.resnet18, "resnet34": torchvision.models.resnet34}
+class NarrowResNet18(nn.Module):
+    """ResNet-18's layout (stem, 4 stages of 2 BasicBlocks, stride 32) at base width `width`,
+    with torchvision's module names, so Backbone takes it like a torchvision ResNet."""
+
+    def __init__(self, width: int):
+        super().__init__()
+        self.conv1 = nn.Conv2d(3, width, 7, 2, 3, bias=False)
+        self.bn1, self.relu, self.maxpool = nn.BatchNorm2d(width), nn.ReLU(inplace=True), nn.MaxPool2d(3, 2, 1)
+        c = width
+        for i in range(4):
+            out, stride = width * 2 ** i, 1 if i == 0 else 2
+            down = None if stride == 1 else nn.Sequential(nn.Conv2d(c, out, 1, stride, bias=False),
+                                                           nn.BatchNorm2d(out))
+            setattr(self, f"layer{i + 1}", nn.Sequential(BasicBlock(c, out, stride, down), BasicBlock(out, out)))
+            c = out
+        self.fc = nn.Linear(c, 1000)  # only its in_features is read (the feature width)
+        for m in self.modules():  # torchvision's ResNet initialisation
+            if isinstance(m, nn.Conv2d):
+                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+
+
+def _narrow(width: int):
+    return lambda weights=None: NarrowResNet18(width)
+
+
+BACKBONES = {"resnet18": torchvision.models.resnet18, "resnet34": torchvision.models.resnet34,
+             "resnet18_w16": _narrow(16), "resnet18_w32": _narrow(32)}
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 

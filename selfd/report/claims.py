@@ -29,7 +29,10 @@ GATE_FACTOR = 0.8       # issue 11: the planner must beat the blind control by 2
 NO_GAIN_MARGIN = 0.05   # ours (the paper gives none): a relative gain below 5 % is "no benefit"
 # each table's baseline row (hours: the fewest hours) and the subset its claims are about
 BASELINES = {"architecture": ("bev_command_speed", "all"), "pseudo_labeling": ("bev_planner", "all"),
-             "harsh": ("bev_planner", "night"), "iterations": ("bev_planner", "all"), "hours": (min, "all")}
+             "harsh": ("bev_planner", "night"), "iterations": ("bev_planner", "all"), "hours": (min, "all"),
+             "closed_loop": ("bev_planner", "all")}
+RESOLVED = {"closed_loop": ("sr", "points")}  # tables whose claims are not about ADE (m): metric, unit
+SR_MARGIN = 5.0   # ours (the paper gives none): SR points a row may lose and still be "at least as good"
 
 
 @dataclass(frozen=True)
@@ -59,9 +62,10 @@ def _combine(verdicts: list[Verdict]) -> Verdict:
 
 
 def _gain_verdict(data: TableData, a: tuple, b: tuple, subset: str, metric: str,
-                  threshold: float = 0.0, relative: bool = False) -> Verdict | None:
-    """Cell a better than cell b (by more than `threshold`, relative: as a fraction of b)."""
-    c = compare(data, a, b, subset, metric)
+                  threshold: float = 0.0, relative: bool = False, subset_b: str | None = None) -> Verdict | None:
+    """Cell a better than cell b (by more than `threshold`, relative: as a fraction of b); b on
+    `subset_b` where given."""
+    c = compare(data, a, b, subset, metric, subset_b)
     if c is None:
         return None
     g = gain(c.interval, better_sign(metric))
@@ -140,6 +144,14 @@ def image_gate(row: str, source: str = SOURCE, factor: float = GATE_FACTOR) -> C
     return check
 
 
+def night_harder(row: str, targets: tuple[str, ...], metric: str = "ade") -> Callable[[TableData], Verdict]:
+    """Row's day error is below its night error on each target (disjoint scenes: unpaired)."""
+    def check(data):
+        parts = [v for t in targets if (v := _gain_verdict(data, (row, t), (row, t), "day", metric, subset_b="night"))]
+        return _combine(parts) if parts else _missing([row], "day and night evaluations")
+    return check
+
+
 def more_hours_help(metric: str = "ade") -> Callable[[TableData], Verdict]:
     """The most hours of web video beat the fewest on every target (rows are hours)."""
     def check(data):
@@ -147,6 +159,20 @@ def more_hours_help(metric: str = "ade") -> Callable[[TableData], Verdict]:
         if len(hours) < 2:
             return _missing(["two or more hours values"], "runs")
         return better_on_every_target(hours[-1], hours[0], (metric,))(data)
+    return check
+
+
+def not_worse(a, b, metric: str = "sr", target: str = "town2", margin: float = SR_MARGIN,
+              subset: str = "all") -> Callable[[TableData], Verdict]:
+    """Row a is at least as good as row b (non-inferiority): holds when the interval of a's gain
+    lies above −margin, does not hold when it lies below 0 (a is worse), else unresolved."""
+    def check(data):
+        c = compare(data, (a, target), (b, target), subset, metric)
+        if c is None:
+            return _missing([a, b], "rows")
+        g = gain(c.interval, better_sign(metric))
+        status = UNRESOLVED if math.isnan(g.lo) else HOLDS if g.lo > -margin else FAILS if g.hi < 0 else UNRESOLVED
+        return Verdict(status, f"{describe(c)}; needs a Δ above −{margin:g}")
     return check
 
 
@@ -175,6 +201,7 @@ def resolution(table: str, data: TableData, metric: str = "ade") -> str | None:
     standard error; the median over rows)."""
     if table not in BASELINES or data.long is None:
         return None
+    metric, unit = RESOLVED.get(table, (metric, "m"))
     rows, (base, subset) = set(data.stats["row"]), BASELINES[table]
     base = base(rows) if callable(base) and rows else base
     parts = []
@@ -184,7 +211,8 @@ def resolution(table: str, data: TableData, metric: str = "ade") -> str | None:
         where = column_label((t, subset, metric))
         if halves:
             half, mean = statistics.median(halves), stat(data.stats, base, metric, t, subset)[0]
-            parts.append(f"{where} {half:.2f} m ({100 * half / mean:.0f} %; {found[0].note})")
+            share = f"{100 * half / mean:.0f} %; " if mean else ""
+            parts.append(f"{where} {half:.2f} {unit} ({share}{found[0].note})")
         else:
             parts.append(f"{where} unknown ({found[0].note if found else 'no other row'})")
     return ("; ".join(parts) + f" (half the 95 % interval of a paired difference between {name(base)} and "
@@ -237,6 +265,11 @@ CLAIMS = [
     # 4.35, 5.16 ADE, the worst pre-trained row on every target).
     Claim("pseudo_labeling", "Pre-training on VO pseudo-labels gives the worst pre-trained row on every target",
           best_of("pretrained_vo", "pretrained_", targets=TARGETS, worst=True)),
+    # Table 3 against Table 2: the baseline's night ADE is 1.67 on nS-Singapore (1.14 overall) and
+    # 1.81 on Waymo (1.53): night is the harsh condition. A precondition of Table 3's claim.
+    Claim("harsh", f"Night is harder than day: the baseline's (bev_planner) night {ADE} exceeds its day "
+          f"{ADE} on nS-Singapore and Waymo", night_harder("bev_planner", ("nuscenes_singapore", "waymo")),
+          gate=True),
     # Sec. 4.3: "we find SelfD to efficiently reduce error on nighttime conditions" (Table 3;
     # Argoverse Night left out: "very few samples ... results become less meaningful").
     Claim("harsh", "Fine-tuned SelfD lowers the night ADE and FDE of the baseline on nS-Singapore and Waymo",
@@ -251,4 +284,21 @@ CLAIMS = [
     # be made with larger and more diverse pre-training datasets from the web".
     Claim("hours", f"More pseudo-labeled web video lowers the {ADE}: the most hours beat the fewest on every target",
           more_hours_help()),
+    # Table 5 (closed loop, CARLA; ours: the embedded world's Town 1 -> Town 2, NoCrash-style).
+    # Sec. 4.2, "Closed-Loop Evaluation in CARLA": "When training SelfD using pseudo-labeled data from Town 01, we achieve a near
+    # doubling in the success rate, from 12% to 25%" (Table 5: BEV Planner SR 12, SelfD (Town 1) 25).
+    Claim("closed_loop", "SelfD (Town 1) drives better than the BEV planner: a higher Town 2 success rate",
+          better("selfd_town1", "bev_planner", "sr", "town2")),
+    # Sec. 4.2, ibid.: "We further pseudo-label and use in pre-training an unlabeled dataset from Town 2
+    # (i.e., SelfD - Town 1 & 2), showing additional gains in driving performance across metrics"
+    # (Table 5: SR 26 vs 25, RC 74.50 vs 71.84, Coll. 5.18 vs 11.51).
+    Claim("closed_loop", f"SelfD (Town 1 + 2) is at least as good as SelfD (Town 1): its Town 2 success rate is "
+          f"not lower by more than {SR_MARGIN:g} points", not_worse("selfd_town1_2", "selfd_town1")),
+    # Sec. 4.2, ibid.: "while our CIL Baseline benefits from the known fixed perspective transform
+    # assumption the BEV planner has no knowledge of camera parameters and must learn it from the
+    # data" (Table 5: CIL SR 16 vs BEV Planner 12; RC 66.88 vs 65.66). In CARLA's fixed camera the
+    # BEV planner does not beat CIL (it does on nS-Singapore, Table 1: that claim is architecture's).
+    Claim("closed_loop", f"With the suite's fixed camera the CIL baseline, given the projection, is at least as "
+          f"good as the BEV planner, which learns it: its Town 2 success rate is not lower by more than "
+          f"{SR_MARGIN:g} points", not_worse("cil_baseline", "bev_planner")),
 ]

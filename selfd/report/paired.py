@@ -92,22 +92,27 @@ def _scene_interval(scenes_a: list[dict], scenes_b: list[dict], paired: bool) ->
     return intervals.bootstrap(a, b), int(both.any(0).sum())
 
 
-def compare(data: TableData, a: tuple, b: tuple, subset: str = "all", metric: str = "ade") -> Comparison | None:
-    """Cell a = (row, target) against cell b; None when either has no number."""
-    sa, sb = (stat(data.stats, row, metric, target, subset) for row, target in (a, b))
+def compare(data: TableData, a: tuple, b: tuple, subset: str = "all", metric: str = "ade",
+            subset_b: str | None = None) -> Comparison | None:
+    """Cell a = (row, target) on `subset` against cell b on `subset_b` (default the same); None
+    when either has no number. Scenes pair only on the same target and subset."""
+    subset_b = subset_b or subset
+    sa, sb = stat(data.stats, a[0], metric, a[1], subset), stat(data.stats, b[0], metric, b[1], subset_b)
     if sa is None or sb is None:
         return None
     where = column_label((a[1], subset, metric))
-    where += "" if a[1] == b[1] else f" vs {column_label((b[1], subset, metric))}"
+    same = (a[1], subset) == (b[1], subset_b)
+    where += "" if same else f" vs {column_label((b[1], subset_b, metric))}"
     if data.long is None:
         return Comparison(show(a[0], sa), show(b[0], sb), where, intervals.point(sa[0], sb[0]), "")
-    runs_a, runs_b = (_per_seed(data.long, r, t, subset, metric) for r, t in (a, b))
+    sides = ((a[0], a[1], subset), (b[0], b[1], subset_b))
+    runs_a, runs_b = (_per_seed(data.long, r, t, sub, metric) for r, t, sub in sides)
     seeds = sorted(set(runs_a) & set(runs_b))
-    scenes = [[_scene_values(data, runs[s][0], t, subset, metric) for s in seeds]
-              for runs, t in ((runs_a, a[1]), (runs_b, b[1]))]
+    scenes = [[_scene_values(data, runs[s][0], t, sub, metric) for s in seeds]
+              for runs, (_, t, sub) in zip((runs_a, runs_b), sides)]
     why = "no per-scene data"
     if seeds and all(x is not None for side in scenes for x in side):
-        iv, n = _scene_interval(*scenes, paired=a[1] == b[1])
+        iv, n = _scene_interval(*scenes, paired=same)
         if n >= MIN_SCENES:
             return Comparison(show(a[0], sa), show(b[0], sb), where, iv,
                               f"{len(seeds)} seed{'s' * (len(seeds) > 1)} × {n} scenes")
