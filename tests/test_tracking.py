@@ -4,6 +4,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import random
+import re
 import signal
 import socket
 import subprocess
@@ -28,8 +29,10 @@ def uri(tmp_path_factory):
 
 
 def _status(tracker: Tracker, run_name: str) -> list[str]:
-    runs = tracker.client.search_runs([tracker.experiment_id], f"attributes.run_name = '{run_name}'")
-    return [r.info.status for r in runs]
+    """Statuses of the runs named `run_name` (a sweep's name: its parent, named "<name> <time> <id>")."""
+    runs = tracker.client.search_runs([tracker.experiment_id], f"attributes.run_name LIKE '{run_name}%'")
+    return [r.info.status for r in runs if r.info.run_name == run_name or "mlflow.parentRunId" not in r.data.tags
+            and re.fullmatch(re.escape(run_name) + r" \d\d-\d\d \d\d:\d\d:\d\d [0-9a-f]{6}", r.info.run_name)]
 
 
 def test_round_trip_parent_and_two_children(uri, tmp_path):

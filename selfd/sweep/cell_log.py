@@ -4,13 +4,16 @@ from __future__ import annotations
 import json
 import math
 import tempfile
+import time
 from pathlib import Path
 
 from selfd.errors import SelfdError
 from selfd.stages import METRICS, Cache, Node
 from selfd.stages.evaluate import SCENES
+from selfd.stages.label import FIGURE
 from selfd.sweep.cells import Cell
 from selfd.sweep.executors import describe
+from selfd.tracking.details import cell_curves, cell_datasets, cell_span, stage_seconds
 
 
 class CellFailed(SelfdError):
@@ -57,15 +60,34 @@ def cell_tags(cell: Cell) -> dict[str, str]:
     return tags | {f"stage.{role}": node.key for role, node in cell.plan.nodes.items()}
 
 
-def log_cell(tracker, parent: str, cell: Cell, cache: Cache, error: str | None) -> dict:
-    """One child run (params: the cell config): FINISHED with its metrics, or FAILED with `error`."""
-    metrics = {}
+def _belongs(node: Node, name: str) -> bool:
+    """A label stage draws its figure for every labeler; only a what-if one's shows what-ifs."""
+    return name != FIGURE or node.config["labeler"]["name"].startswith("whatif_")
+
+
+def sweep_config(cells: list[Cell]) -> dict:
+    """A parent run's config: the resolved config its cells share (the table, the profile, how
+    the sweep ran, ...: top-level keys equal in every cell), and each cell's key."""
+    first = cells[0].config
+    shared = {k: v for k, v in first.items() if all(c.config.get(k) == v for c in cells)}
+    return shared | {"cells": {c.run_name: c.key for c in cells}}
+
+
+def log_cell(tracker, parent: str, cell: Cell, cache: Cache, error: str | None, since: float = 0.0) -> dict:
+    """One child run (params: the cell config): FINISHED with its metrics, or FAILED with `error`.
+    Its span is that of its stages computed since `since`; it holds their training curves, the
+    datasets they read and the resolved config."""
+    metrics, nodes = {}, cell.plan.nodes
     try:
-        with tracker.cell(parent, cell.run_name, cell.identity, cell_tags(cell)) as run:
+        with tracker.cell(parent, cell.run_name, cell.identity, cell_tags(cell),
+                          span=cell_span(nodes.values(), cache, since)) as run:
+            run.log_config(cell.config)
+            run.log_datasets(cell_datasets(nodes, cache))
+            run.log_curves(cell_curves(nodes, cache))
             if error:
                 raise CellFailed(error)
             metrics = cell_metrics(cell, cache)
-            run.log_metrics(metrics)
+            run.log_metrics(metrics | stage_seconds(nodes, cache))
             with tempfile.TemporaryDirectory() as tmp:
                 path = Path(tmp) / f"{cell.row.replace('/', '_')}-seed{cell.seed}-metrics.json"
                 path.write_text(json.dumps(metrics, indent=2, sort_keys=True))
@@ -74,7 +96,8 @@ def log_cell(tracker, parent: str, cell: Cell, cache: Cache, error: str | None) 
                     (path := Path(tmp) / SCENES).write_text(json.dumps(scenes, sort_keys=True))
                     run.log_artifact(str(path))
             for node, name in cell.plan.artifacts:
-                run.log_artifact(str(cache.path(node.ref) / name))
+                if _belongs(node, name):
+                    run.log_artifact(str(cache.path(node.ref) / name))
     except CellFailed:
         pass
     return metrics
@@ -90,6 +113,9 @@ class CellLogger:
             for n in c.plan.nodes.values():
                 self.readers.setdefault(n.ref, []).append(c)
         self.trackers, self.parents, self.cache = trackers, parents, cache
+        self.since = time.time()  # stages done from now on are this sweep's work
+        for table, parent in parents.items():
+            trackers[table].run(parent).log_config(sweep_config([c for c in cells if c.table == table]))
         self.logged: list[tuple[Cell, dict]] = []  # FINISHED cells with their metrics
         self.failed: list[str] = []  # "<table> <run name>: <error>"
 
@@ -102,7 +128,8 @@ class CellLogger:
                 continue
             del self.waiting[id(cell)]
             message = describe(error) if error is not None else None
-            metrics = log_cell(self.trackers[cell.table], self.parents[cell.table], cell, self.cache, message)
+            metrics = log_cell(self.trackers[cell.table], self.parents[cell.table], cell, self.cache, message,
+                               self.since)
             if message:
                 self.failed.append(f"{cell.table} {cell.run_name}: {message}")
             else:

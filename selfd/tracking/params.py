@@ -9,7 +9,9 @@ import dataclasses
 import functools
 import json
 import re
+import shlex
 import subprocess
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -19,6 +21,7 @@ MAX_KEY = 250
 MAX_PARAM_VALUE = 6000
 MAX_TAG_VALUE = 8000
 _BAD_KEY_CHARS = re.compile(r"[^\w.\-/: ]")
+_COMMIT = re.compile(r"[0-9a-f]{40}(?:[0-9a-f]{24})?")  # SHA-1, or a SHA-256 repository
 
 
 def _text(value) -> str:
@@ -70,18 +73,28 @@ def clean_tags(tags: Mapping | None) -> dict[str, str]:
 
 
 @functools.lru_cache(maxsize=None)
-def git_commit(cwd: str | None = None) -> str:
-    """HEAD's commit of the selfd checkout (not of the working directory), `+dirty` when tracked
-    files differ from it; "unknown" when selfd is not installed from a repository."""
+def git_state(cwd: str | None = None) -> tuple[str, bool | None]:
+    """(HEAD's 40-hex commit of the selfd checkout, whether tracked files differ from it);
+    ("unknown", None) when selfd is not installed from a repository. The checkout is selfd's,
+    not the working directory's."""
     cwd = cwd or str(Path(__file__).resolve().parent)
 
     def git(*args):
         return subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, timeout=30)
     try:
         head = git("rev-parse", "HEAD")
-        if head.returncode != 0:
-            return "unknown"
-        dirty = git("diff", "--quiet", "HEAD").returncode != 0
+        if head.returncode != 0 or not _COMMIT.fullmatch(head.stdout.strip()):
+            return "unknown", None
+        return head.stdout.strip(), git("diff", "--quiet", "HEAD").returncode != 0
     except (OSError, subprocess.TimeoutExpired):
-        return "unknown"
-    return head.stdout.strip() + ("+dirty" if dirty else "")
+        return "unknown", None
+
+
+def git_commit(cwd: str | None = None) -> str:
+    """HEAD's 40-hex commit (dirtiness is git_state's second value), or "unknown"."""
+    return git_state(cwd)[0]
+
+
+def command_line() -> str:
+    """The command that started this process, as a shell would take it back."""
+    return shlex.join(getattr(sys, "orig_argv", None) or [sys.executable, *sys.argv])

@@ -7,6 +7,7 @@ locked`, mlflow #4123). The Tracker pickles to (uri, experiment) and reconnects 
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import os
 import signal
@@ -14,11 +15,12 @@ import socket
 import threading
 import time
 import uuid
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from selfd.errors import SelfdError
 from selfd.process import pid_alive
-from selfd.tracking.params import clean_tags, clip, flatten_params, git_commit, MAX_TAG_VALUE
+from selfd.tracking.params import MAX_TAG_VALUE, clean_tags, clip, command_line, flatten_params, git_state
 
 DEFAULT_URI = "sqlite:///mlflow.db"
 PARENT_TAG = "mlflow.parentRunId"
@@ -27,6 +29,8 @@ END_STATUSES = ("FINISHED", "FAILED", "KILLED")
 # (a pid repeats, e.g. in every fresh container: the token tells this process from a dead namesake;
 # a forked child shares the token but not the pid).
 PID_TAG, HOST_TAG, PROCESS_TAG = "selfd.pid", "selfd.host", "selfd.process"
+DIRTY_TAG, COMMAND_TAG = "selfd.git_dirty", "selfd.command"
+CONFIG_FILE = "config.yaml"
 _PROCESS = uuid.uuid4().hex
 _BATCH = 100  # MLflow's limit on params (and tags) per log_batch call
 _LOCK_RETRIES = 5
@@ -121,19 +125,58 @@ def _sigterm_raises():
         signal.signal(signal.SIGTERM, previous)
 
 
+@dataclass
+class DatasetRecord:
+    """A store or pseudo-labelled set a run read, for MLflow's dataset inputs (`log_input`)."""
+
+    name: str             # e.g. nuscenes_boston/train
+    digest: str           # the content digest (MLflow keeps 36 characters; the tag the whole)
+    path: str             # where it lies (the source MLflow shows)
+    context: str          # training | evaluation | unlabelled | pseudo-labels
+    profile: dict = field(default_factory=dict)  # counts: samples, labelled, ...
+    tags: dict = field(default_factory=dict)
+
+
+def _ms(seconds: float | None) -> int | None:
+    return None if seconds is None else int(seconds * 1000)
+
+
 class CellRun:
-    """The child run of one cell and seed, handed out by `Tracker.cell`."""
+    """A run of the tracker (a cell's child run, or a sweep's parent) to log into."""
 
     def __init__(self, client, run_id: str, uri: str):
         self._client, self.run_id, self.uri = client, run_id, uri
 
     def log_metrics(self, metrics: dict[str, float], step: int = 0) -> None:
         """Metrics named `<target>/<subset>/<metric>`; None counts as NaN (a subset with no samples)."""
+        now = time.time()
+        self.log_curves({k: [(step, v, now)] for k, v in metrics.items()})
+
+    def log_curves(self, curves: dict[str, list[tuple[int, float | None, float]]]) -> None:
+        """Metric histories: name -> [(step, value, time in s)], e.g. a loss term per epoch."""
         from mlflow.entities import Metric
-        now = int(time.time() * 1000)
-        items = [Metric(k, float("nan") if v is None else float(v), now, step) for k, v in metrics.items()]
+        items = [Metric(k, float("nan") if v is None else float(v), _ms(t), int(step))
+                 for k, points in curves.items() for step, v, t in points]
         for i in range(0, len(items), 1000):
             _retry(self.uri, self._client.log_batch, self.run_id, metrics=items[i:i + 1000])
+
+    def log_datasets(self, datasets: list[DatasetRecord]) -> None:
+        """Dataset inputs (the run page's Datasets): name, digest, source path, counts, context."""
+        from mlflow.entities import Dataset, DatasetInput, InputTag
+        inputs = []
+        for d in datasets:
+            entity = Dataset(name=d.name, digest=d.digest[:36], source_type="local",
+                             source=json.dumps({"uri": d.path}), profile=json.dumps(d.profile, sort_keys=True))
+            tags = {"mlflow.data.context": d.context, "selfd.digest": d.digest, **d.tags}
+            inputs.append(DatasetInput(entity, [InputTag(k, v) for k, v in clean_tags(tags).items()]))
+        if inputs:
+            _retry(self.uri, self._client.log_inputs, self.run_id, datasets=inputs)
+
+    def log_config(self, config: dict, name: str = CONFIG_FILE) -> None:
+        """A resolved config as a YAML artefact."""
+        import yaml
+        with _store(self.uri):
+            self._client.log_text(self.run_id, yaml.safe_dump(config, sort_keys=False), name)
 
     def set_tags(self, tags: dict) -> None:
         from mlflow.entities import RunTag
@@ -197,15 +240,26 @@ class Tracker:
         return found.experiment_id
 
     def _default_tags(self, tags: dict | None) -> dict:
-        commit = git_commit()
-        return {"git_commit": commit, "mlflow.source.git.commit": commit, PID_TAG: os.getpid(),
-                HOST_TAG: socket.gethostname(), PROCESS_TAG: _PROCESS, **(tags or {})}
+        commit, dirty = git_state()  # the commit tag is a hash or absent; dirtiness its own tag
+        git = {"mlflow.source.git.commit": commit, DIRTY_TAG: str(dirty).lower()} if dirty is not None else {}
+        return {"git_commit": commit, **git,
+                "mlflow.source.type": "LOCAL", "mlflow.source.name": command_line()[:500],
+                COMMAND_TAG: command_line(), PID_TAG: os.getpid(), HOST_TAG: socket.gethostname(),
+                PROCESS_TAG: _PROCESS, **(tags or {})}
 
     def start_sweep(self, name: str, tags: dict | None = None) -> str:
-        """Open the parent run of one sweep invocation; returns its run id."""
+        """Open the parent run of one sweep invocation; returns its run id. The run is named
+        `<name> <month-day time> <run id prefix>`: readable, and unique among sweeps of a table."""
         run = _retry(self.uri, self.client.create_run, self.experiment_id, run_name=name,
                      tags=clean_tags(self._default_tags(tags)))
-        return run.info.run_id
+        run_id = run.info.run_id
+        stamp = time.strftime("%m-%d %H:%M:%S", time.localtime(run.info.start_time / 1000))
+        _retry(self.uri, self.client.update_run, run_id, name=f"{name} {stamp} {run_id[:6]}")
+        return run_id
+
+    def run(self, run_id: str) -> CellRun:
+        """A handle to log into an existing run (e.g. the sweep's parent: its config)."""
+        return CellRun(self.client, run_id, self.uri)
 
     def end_sweep(self, parent_run_id: str, status: str = "FINISHED") -> int:
         """Close the parent; children still RUNNING (their worker died) become KILLED (their count)."""
@@ -255,13 +309,17 @@ class Tracker:
             self.end_sweep(parent, status)
 
     @contextlib.contextmanager
-    def cell(self, parent_run_id: str, run_name: str, params: dict, tags: dict | None = None):
+    def cell(self, parent_run_id: str, run_name: str, params: dict, tags: dict | None = None,
+             span: tuple[float, float] | None = None):
         """A child run for one cell and seed; FINISHED if the block returns, FAILED on an
-        exception, KILLED on KeyboardInterrupt or SIGTERM (the exception is re-raised)."""
+        exception, KILLED on KeyboardInterrupt or SIGTERM (the exception is re-raised).
+        `span`: (start, end) in epoch seconds of the work the run stands for (it is logged after
+        the work is done); without it the run lasts as long as its logging."""
         child_tags = self._default_tags(tags)
         child_tags[PARENT_TAG] = parent_run_id
+        start, end = span or (None, None)
         created = _retry(self.uri, self.client.create_run, self.experiment_id, run_name=run_name,
-                         tags=clean_tags(child_tags))
+                         start_time=_ms(start), tags=clean_tags(child_tags))
         run = CellRun(self.client, created.info.run_id, self.uri)
         status = "KILLED"
         try:
@@ -274,7 +332,8 @@ class Tracker:
             run.set_tags({"error": clip(f"{type(exc).__name__}: {exc}", MAX_TAG_VALUE)})
             raise
         finally:
-            _retry(self.uri, self.client.set_terminated, run.run_id, status)
+            _retry(self.uri, self.client.set_terminated, run.run_id, status,
+                   end_time=_ms(end) if status == "FINISHED" else None)
 
     def _search(self, filter_string: str, max_results: int | None = None) -> list:
         runs, token = [], None

@@ -1,0 +1,105 @@
+"""What a cell's child run records beside its metrics, read from the stage cache (no MLflow
+import): the real span of its work, per-epoch training curves, the datasets it read.
+
+A child run is logged after its last stage is done, so its own clock says nothing about the
+work. The cache manifests do (docs/ARCHITECTURE.md, Stages and the cache): each entry's end
+(`created`, whole seconds, UTC) and `wall_s`.
+"""
+from __future__ import annotations
+
+import json
+import math
+from datetime import datetime
+from pathlib import Path
+
+from selfd.data.pseudo import MANIFEST as LABELS_MANIFEST
+from selfd.data.store import MANIFEST as STORE_MANIFEST
+from selfd.stages import StageContext
+from selfd.stages.prepare import STORE
+from selfd.stages.train import HISTORY, LABELS, train_config
+from selfd.tracking.tracker import DatasetRecord
+from selfd.train.loop import lr_at
+
+_SLACK_S = 1.0  # `created` is cut to whole seconds: an entry may seem to end up to 1 s early
+
+
+def stage_span(manifest: dict) -> tuple[float, float]:
+    """(start, end) in epoch seconds of the computation a cache manifest records."""
+    end = datetime.fromisoformat(manifest["created"]).timestamp()
+    return end - float(manifest["wall_s"]), end
+
+
+def cell_span(nodes, cache, since: float) -> tuple[float, float] | None:
+    """(start, end) of the cell's stages computed since `since` (epoch s, the sweep's start);
+    None when all of them were cache hits (the run then lasts as long as its logging)."""
+    spans = [stage_span(cache.manifest(n.ref)) for n in nodes if cache.complete(n.ref)]
+    spans = [(s, e) for s, e in spans if e + _SLACK_S >= since]
+    return (min(s for s, _ in spans), max(e for _, e in spans)) if spans else None
+
+
+def stage_seconds(roles: dict, cache) -> dict[str, float]:
+    """`stage_s/<role>`: each complete stage's wall time (a cache hit's from when it was computed)."""
+    return {f"stage_s/{_key(role)}": float(cache.manifest(n.ref)["wall_s"])
+            for role, n in roles.items() if cache.complete(n.ref)}
+
+
+def _key(role: str) -> str:
+    return role.replace("/", "_")  # metric names have exactly two parts: the report reads three
+
+
+def train_curves(role: str, node, cache) -> dict[str, list[tuple[int, float, float]]]:
+    """`<role>/<term>` -> [(epoch, value, time)] from a train entry's history.json: each loss term
+    and the lr at the epoch's first step. Epoch ends are spread evenly over the stage's span (the
+    history records no times)."""
+    history = json.loads((cache.path(node.ref) / HISTORY).read_text())
+    epochs, total = history["history"], int(history["steps"])
+    if not epochs:
+        return {}
+    start, end = stage_span(cache.manifest(node.ref))
+    per_epoch = math.ceil(total / len(epochs))
+    tcfg = train_config(node.config["train"], StageContext())
+    curves: dict[str, list] = {}
+    for e, terms in enumerate(epochs):
+        when = start + (end - start) * (e + 1) / len(epochs)
+        terms = terms | {"lr": lr_at(tcfg, min(e * per_epoch, total - 1), total)}
+        for term, value in terms.items():
+            curves.setdefault(f"{_key(role)}/{term}", []).append((e + 1, float(value), when))
+    return curves
+
+
+def cell_curves(roles: dict, cache) -> dict[str, list[tuple[int, float, float]]]:
+    """The training curves of every train stage of a cell (teacher, pre-train, fine-tune, ...)."""
+    return {k: v for role, n in roles.items() if n.stage == "train" and cache.complete(n.ref)
+            for k, v in train_curves(role, n, cache).items()}
+
+
+def _store_record(role: str, folder: Path) -> DatasetRecord:
+    m = json.loads((folder / STORE_MANIFEST).read_text())
+    counts, origin = m.get("counts", {}), m.get("origin") or {}
+    split = (m.get("config") or {}).get("split") or role.rsplit(".", 1)[-1]
+    context = "unlabelled" if not counts.get("labelled") else "evaluation" if split == "val" else "training"
+    profile = {"samples": counts.get("samples"), "labelled": counts.get("labelled"),
+               "image_size": m.get("image_size"), "encoding": m.get("encoding"),
+               "origin": " ".join(str(origin[k]) for k in ("kind", "name", "seed") if origin.get(k) is not None)}
+    return DatasetRecord(f"{m['source']}/{split}", m["digest"], str(folder), context, profile, {"selfd.role": role})
+
+
+def _labels_record(role: str, folder: Path) -> DatasetRecord:
+    m = json.loads((folder / LABELS_MANIFEST).read_text())
+    labeler = (m.get("labeler") or {}).get("name", "labels")
+    profile = {"labels": m["counts"].get("labels"), "frames": m["source"].get("samples"),
+               "kept_fraction": m.get("kept_fraction")}
+    return DatasetRecord(f"{labeler} pseudo-labels ({role})", m["digest"], str(folder), "pseudo-labels", profile,
+                         {"selfd.role": role, "selfd.frames_digest": m["source"].get("digest", "")})
+
+
+def cell_datasets(roles: dict, cache) -> list[DatasetRecord]:
+    """Every store (prepare, suite) and pseudo-labelled set among a cell's complete stages."""
+    records = []
+    for role, n in roles.items():
+        out = cache.path(n.ref)
+        if (out / STORE / STORE_MANIFEST).is_file():
+            records.append(_store_record(role, out / STORE))
+        elif n.stage == "label" and (out / LABELS / LABELS_MANIFEST).is_file():
+            records.append(_labels_record(role, out / LABELS))
+    return records
