@@ -16,14 +16,14 @@ bench:  ## performance benchmarks -> reports/performance.md
 	$(PY) -m benchmarks
 
 export:  ## FINISHED laptop runs in mlflow.db -> reports/runs/laptop/<table>.jsonl (merged by run_id)
-	$(PY) -m selfd.report.export
+	$(PY) -m selfd.cli.export
 
 report:  ## reports/runs/**.jsonl + mlflow.db (if any) -> reports/<table>.md/.tex, reports/index.md (laptop)
-	$(PY) -m selfd.report
+	$(PY) -m selfd.cli.report
 
 preview:  ## contact sheet of every world preset -> reports/preview_<preset>.png
 	for p in nuscenes_boston nuscenes_singapore argoverse waymo web; do \
-		$(PY) -m selfd.world.preview preset=$$p out=reports/preview_$$p.png || exit 1; done
+		$(PY) -m selfd.cli.preview preset=$$p out=reports/preview_$$p.png || exit 1; done
 
 clean:
 	rm -rf cache data .pytest_cache

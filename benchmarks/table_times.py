@@ -13,7 +13,7 @@ from __future__ import annotations
 import sys
 from collections import defaultdict
 
-from selfd.cli import run
+from selfd.cli.base import run
 from selfd.errors import SelfdError
 from selfd.stages import Cache
 from selfd.sweep.cells import expand

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from selfd.cache.__main__ import command
+from selfd.cli.cache import command
 from selfd.errors import SelfdError
 from selfd.stages import Cache, Node, StageContext
 from selfd.stages.cache import OWNER

@@ -12,10 +12,10 @@ import pytest
 import yaml
 
 from conftest import tables_root
-from selfd.cli import run
+from selfd.cli.base import run
 from selfd.errors import SelfdError
-from selfd.report import __main__ as report_cli
-from selfd.report import export as export_cli
+from selfd.cli import report as report_cli
+from selfd.cli import export as export_cli
 from selfd.report.aggregate import config_diff, resolve_variants
 from selfd.report.build import DEFAULT_PROFILE, TABLE_DIR, build_report
 from selfd.report.layouts import BY_NAME
@@ -153,7 +153,7 @@ def test_stale_figure_removed_only_with_its_table(db, tmp_path):
     assert not (tmp_path / "smoke" / "whatif.png").exists()  # regenerated from runs without a figure
 
 
-@pytest.mark.parametrize("cli", [report_cli.main, export_cli.main])
+@pytest.mark.parametrize("cli", [report_cli.command, export_cli.command])
 def test_out_is_a_file_gives_one_line(cli, tmp_path, monkeypatch, capsys):
     (tmp_path / "file").write_text("x")
     monkeypatch.setattr(sys, "argv", ["x", f"out={tmp_path}/file", f"tracking_uri=sqlite:///{tmp_path}/a.db"])

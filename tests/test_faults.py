@@ -9,7 +9,7 @@ import pytest
 from test_sweep import SMOKE, runs
 from test_tracking import dead_pid
 
-from selfd.sweep import __main__ as sweep_cli
+from selfd.cli import sweep as sweep_cli
 from selfd.sweep.cells import expand
 from selfd.tracking import Tracker
 from selfd.tracking.tracker import PID_TAG, TrackingError

@@ -14,8 +14,8 @@ import pytest
 
 from fixtures_real import (LEFT_TURN, NuScene, write_argoverse1, write_argoverse2, write_nuscenes,
                            write_video, write_waymo)
-from selfd import cli
-from selfd.data import prepare
+from selfd.cli import base as cli
+from selfd.cli import prepare
 from selfd.data.adapters import argoverse, nuscenes, video, waymo
 from selfd.data.adapters.common import listing
 from selfd.data.store import Store
@@ -25,9 +25,9 @@ SIZE = (80, 45)
 
 def run_cli(monkeypatch, capsys, *argv: str) -> tuple[int, str, str]:
     """(exit status, stdout, stderr) of the prepare command line, run in this process."""
-    monkeypatch.setattr(sys, "argv", ["selfd.data.prepare", *argv])
+    monkeypatch.setattr(sys, "argv", ["selfd-prepare", *argv])
     try:
-        cli.run(prepare.main)
+        cli.run(prepare.command)
         status = 0
     except SystemExit as e:
         status = e.code

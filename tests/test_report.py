@@ -6,7 +6,7 @@ import pytest
 
 from conftest import tables_root
 from selfd.errors import SelfdError
-from selfd.report.__main__ import main
+from selfd.cli.report import command as main
 from selfd.report.aggregate import latest_per_cell
 from selfd.report.build import build_report
 from selfd.report.claims import CLAIMS, HOLDS, NOT_RUN

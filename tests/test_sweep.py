@@ -17,7 +17,7 @@ import pytest
 
 from selfd.data.store import Store
 from selfd.stages import Cache
-from selfd.sweep import __main__ as sweep_cli
+from selfd.cli import sweep as sweep_cli
 from selfd.sweep.cells import expand
 from selfd.sweep.config import Composer
 from selfd.sweep.run import Settings, run_sweep
@@ -80,8 +80,8 @@ def test_architecture_end_to_end_then_rerun_computes_nothing(tmp_path, monkeypat
     assert len(runs(tmp_path, "architecture")[1]) == 7  # no duplicate cell
 
     # the single-run command with the settings of a row is that row's cache entry
-    from selfd.evaluate.__main__ import main as evaluate_main
-    from selfd.train.__main__ import main as train_main
+    from selfd.cli.evaluate import command as evaluate_main
+    from selfd.cli.train import command as train_main
     folder = train_main(["data=nuscenes_boston", "model=bev_multi", *SMOKE])
     row = next(c for c in expand(overrides) if c.row == "bev_command_speed")
     assert folder.name == row.plan.nodes["train"].key and count(cache, "computed") == 24

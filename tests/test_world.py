@@ -20,7 +20,7 @@ SMALL = (64, 36)
 
 
 def prepare(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "selfd.data.prepare", *args],
+    return subprocess.run([sys.executable, "-m", "selfd.cli.prepare", *args],
                           capture_output=True, text=True, timeout=300)
 
 
@@ -137,7 +137,7 @@ def test_val_splits_have_power_in_unseen_towns():
     (["source=waymo", "colour=red", "out=x"], "unknown option 'colour'"),
 ])
 def test_prepare_bad_input_is_one_line(tmp_path, args, message):
-    r = subprocess.run([sys.executable, "-m", "selfd.data.prepare", *args], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "selfd.cli.prepare", *args], capture_output=True,
                        text=True, cwd=tmp_path, timeout=120)
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and message in r.stderr

@@ -1,8 +1,5 @@
-"""Prepare a split: render a world preset, or read a real dataset, into a prepared store.
-
-    python -m selfd.data.prepare source=nuscenes_boston out=data/nuscenes_boston-train
-    python -m selfd.data.prepare source=web hours=10 out=data/web
-    python -m selfd.data.prepare source=nuscenes root=/data/nuscenes split=nuscenes_singapore out=...
+"""Prepare a split: render a world preset, or read a real dataset, into a prepared store
+(the command is selfd-prepare, selfd/cli/prepare.py).
 
 `root=` always means a real dataset read by its adapter (nuscenes, argoverse, waymo, video);
 without it `source` is a world preset, so `source=waymo` alone renders the world's waymo
@@ -18,7 +15,6 @@ from typing import Iterator
 
 from tqdm import tqdm
 
-from selfd import cli
 from selfd.data.adapters import NAMES as ADAPTERS, get_adapter
 from selfd.data.adapters.common import listing
 from selfd.data.adapters.video import VideoScan
@@ -55,6 +51,7 @@ class PrepareArgs:
     hours: float = 1.0  # web preset: nominal hours of video
     seconds_per_hour: float = 3600.0  # web preset: driving seconds rendered per nominal hour
     video_fps: float = 10.0  # web preset: frame rate of the rendered mp4s
+    clip_seconds: float | None = None  # web preset: every clip this long (None: the preset's 20-30 s)
     overwrite: bool = False
 
 
@@ -106,7 +103,7 @@ def world_spec(args: PrepareArgs) -> SplitSpec:
 def source_samples(args: PrepareArgs, kind: str, scan: VideoScan) -> tuple[Iterator[Sample], int | None]:
     """The samples to store and how many to expect (None when unknown)."""
     if kind == WORLD and args.source == "web":
-        web = WebSpec(args.hours, args.seconds_per_hour, args.video_fps, args.size, args.seed)
+        web = WebSpec(args.hours, args.seconds_per_hour, args.video_fps, args.size, args.seed, args.clip_seconds)
         folder = write_web_videos(Path(args.out).with_name(Path(args.out).name + ".videos"), web, args.workers)
         return get_adapter("video").iter_samples(folder, image_size=args.size, fps=args.fps, scan=scan), None
     if kind == WORLD:
@@ -147,12 +144,5 @@ def describe_origin(made_of: dict | None) -> str:
     return f"{made_of['name']} data at {made_of['root']} ({files} file{'' if files == 1 else 's'})"
 
 
-def main(argv: list[str]) -> Store:
-    store = prepare(cli.parse(PrepareArgs, argv))
-    print(f"wrote {store.path}: {len(store)} samples from {describe_origin(store.origin)}, "
-          f"digest {store.digest[:12]}")
-    return store
-
-
-if __name__ == "__main__":
-    cli.run(main)
+if __name__ == "__main__":  # the command moved to the top floor (selfd/cli/)
+    raise SystemExit("error: this command is now selfd-prepare (python -m selfd.cli.prepare)")

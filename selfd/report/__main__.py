@@ -1,39 +1,5 @@
-"""`python -m selfd.report [tracking_uri=sqlite:///mlflow.db] [out=reports] [profile=laptop]
-[runs=<out>/runs]` (= `make report`): the tables of one profile from the run exports under
-`runs` and the database. The default profile writes <out>/, another one <out>/<profile>/."""
-from __future__ import annotations
-
-import sys
-from dataclasses import dataclass
-
-from selfd.cli import parse, run
-from selfd.tracking import DEFAULT_URI
-
-
-@dataclass
-class ReportArgs:
-    tracking_uri: str = DEFAULT_URI
-    out: str = "reports"
-    tables: str = ""          # the table configs (default: the project's conf/table)
-    profile: str = ""         # default: DEFAULT_PROFILE (laptop)
-    runs: str = ""            # the run exports (default: <out>/runs)
-
-
-def main(argv: list[str]) -> None:
-    args = parse(ReportArgs, argv)
-    from selfd.report.build import DEFAULT_PROFILE, TABLE_DIR, build_report, profile_dir
-    from selfd.report.layouts import LAYOUTS  # after parsing: a bad option fails fast
-    profile = args.profile or DEFAULT_PROFILE
-    written = build_report(args.tracking_uri, args.out, args.tables or TABLE_DIR, profile=profile,
-                           runs_dir=args.runs or None)
-    for path in written:
-        print(path)
-    folder = profile_dir(args.out, profile)
-    kept = [layout.name for layout in LAYOUTS if folder / f"{layout.name}.md" not in written]
-    if kept:
-        print(f"kept as they were in {folder} (no runs of profile {profile}): {', '.join(kept)}",
-              file=sys.stderr)
-
+"""`python -m selfd.report` = `selfd-report` (selfd/cli/report.py)."""
+from selfd.cli.report import main
 
 if __name__ == "__main__":
-    run(main)
+    main()

@@ -1,33 +1,5 @@
-"""Train one planner through the sweeps' stages and cache (no table, no MLflow).
-
-    python -m selfd.train data=nuscenes_boston model=bev_multi
-    python -m selfd.train data=nuscenes_boston model=cil profile=smoke seed=1 train.epochs=3
-
-`data=<dataset>` is the training dataset (a key of data.datasets); any other conf/ override
-works as in `python -m selfd.sweep`. The same settings as a table row give the same cache
-entry, so either reuses the other's model. Prints the checkpoint's path and its stage key,
-which `python -m selfd.evaluate checkpoint=<key>` accepts.
-"""
-from __future__ import annotations
-
-from pathlib import Path
-
-from selfd import cli
-
-
-def main(argv: list[str]) -> Path | None:
-    if argv[:1] in (["-h"], ["--help"]):
-        print(__doc__)
-        return None
-    from selfd.sweep.options import check_options
-    from selfd.sweep.single import single_run_config, train_one  # Hydra and torch load after --help
-    cfg, settings = single_run_config(argv)
-    check_options(cfg)  # train.lr=abc in one line, before anything is prepared
-    folder = train_one(cfg, settings)
-    print(f"checkpoint: {folder / 'model.pt'}")
-    print(f"key: {folder.name}")
-    return folder
-
+"""`python -m selfd.train` = `selfd-train` (selfd/cli/train.py)."""
+from selfd.cli.train import main
 
 if __name__ == "__main__":
-    cli.run(main)
+    main()

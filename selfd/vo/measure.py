@@ -4,7 +4,7 @@ Each rendered web video has `<name>.truth.npz` beside it (selfd/world/webvideo.p
 poses at every video frame. Truth labels are computed from those poses by the same function
 as the VO labels (`track_labels`), at `fps` frames per second of video whose horizon is covered.
 
-    python -m selfd.vo.measure videos=data/web.videos [hfov_deg=65 camera_height=1.5 fps=2]
+    selfd-measure-vo videos=data/web.videos [hfov_deg=65 camera_height=1.5 fps=2]   (selfd/cli/measure.py)
 
 Measured with this code on the web preset, WebSpec(hours=1/3, seed=0, image_size=(200, 112)):
 10 videos of 120 s at 10 fps, 2 350 frames at 2 fps (4 day, 2 dusk, 4 night videos). The web
@@ -20,13 +20,12 @@ knowing the camera helps less than expected because tracking on the weakly textu
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from selfd import cli
 from selfd.data.adapters.common import Horizon, PoseTrack
 from selfd.data.schema import FORWARD
 from selfd.errors import SelfdError
@@ -97,24 +96,5 @@ def measure_vo(videos, cfg: VOConfig = VOConfig(), fps: float = 2.0, horizon: Ho
                    float(a[:, 4].mean()), float(a[:, 5].mean()), split)
 
 
-@dataclass
-class MeasureArgs:
-    videos: str = ""
-    hfov_deg: float = VOConfig.hfov_deg
-    camera_height: float = VOConfig.camera_height
-    fps: float = 2.0
-    true_camera: bool = False
-    max_videos: int | None = None
-
-
-def main(argv: list[str]) -> VOError:
-    args = cli.parse(MeasureArgs, argv)
-    cfg = VOConfig(hfov_deg=args.hfov_deg, camera_height=args.camera_height)
-    error = measure_vo(args.videos, cfg, args.fps, true_camera=args.true_camera, max_videos=args.max_videos)
-    for key, value in asdict(error).items():
-        print(f"{key}: {value:.4g}" if isinstance(value, float) else f"{key}: {value}")
-    return error
-
-
-if __name__ == "__main__":
-    cli.run(main)
+if __name__ == "__main__":  # the command moved to the top floor (selfd/cli/)
+    raise SystemExit("error: this command is now selfd-measure-vo (python -m selfd.cli.measure)")

@@ -1,32 +1,15 @@
-"""Contact sheet of a world preset: frames with their future waypoints on a BEV inset.
-
-    python -m selfd.world.preview preset=nuscenes_singapore out=reports/preview.png
-"""
+"""Contact sheet of a world preset: frames with their future waypoints on a BEV inset (the
+command is selfd-preview, selfd/cli/preview.py)."""
 from __future__ import annotations
-
-from dataclasses import dataclass
-from pathlib import Path
 
 import cv2
 import numpy as np
 
-from selfd import cli
 from selfd.data.schema import COMMANDS, Sample
-from selfd.errors import SelfdError
 from selfd.world.generate import SplitSpec, render_scene
 
 SCALE = 2  # frames are shown at twice their rendered size
 BEV_RANGE = (-6.0, 6.0, -2.0, 22.0)  # y left..right, x back..forward, metres
-
-
-@dataclass
-class PreviewArgs:
-    preset: str = "nuscenes_boston"
-    out: str = "preview.png"
-    scenes: int = 12  # one frame from each of this many scenes
-    size: tuple[int, int] = (200, 112)
-    seed: int = 0
-    split: str = "train"
 
 
 def bev_inset(sample: Sample, size: int) -> np.ndarray:
@@ -71,27 +54,15 @@ def contact_sheet(samples: list[Sample], columns: int = 3) -> np.ndarray:
     return np.vstack(rows)
 
 
-def main(argv: list[str]) -> Path:
-    args = cli.parse(PreviewArgs, argv)
-    spec = SplitSpec(args.preset, args.split, samples=1, image_size=args.size, seed=args.seed)
+def pick_frames(spec: SplitSpec, scenes: int) -> list[Sample]:
+    """A frame from the middle of each of the first `scenes` scenes of `spec`."""
     spec.check()
     picked = []
-    for scene in range(args.scenes):  # a frame from the middle of each scene
+    for scene in range(scenes):
         frames = render_scene(spec, scene)
         picked.append(frames[(7 * scene + len(frames) // 3) % len(frames)])
-    out = Path(args.out)
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SelfdError(f"{out}: cannot create its folder ({exc.strerror})") from None
-    sheet = cv2.cvtColor(contact_sheet(picked), cv2.COLOR_RGB2BGR)
-    tmp = out.with_name(out.name + ".tmp.png")
-    if not cv2.imwrite(str(tmp), sheet):
-        raise SelfdError(f"{out}: cannot write the image")
-    tmp.replace(out)
-    print(f"wrote {out} ({len(picked)} frames of {args.preset})")
-    return out
+    return picked
 
 
-if __name__ == "__main__":
-    cli.run(main)
+if __name__ == "__main__":  # the command moved to the top floor (selfd/cli/)
+    raise SystemExit("error: this command is now selfd-preview (python -m selfd.cli.preview)")

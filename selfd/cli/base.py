@@ -1,8 +1,5 @@
-"""Tiny `key=value` command lines for the non-Hydra tools (preview, prepare).
-
-Only `selfd.sweep` uses Hydra; the single-purpose tools parse `key=value` into a dataclass so
-they stay importable and testable without a config system.
-"""
+"""What every selfd command shares: `key=value` options into a dataclass, one `error:` line
+for bad input (exit 2), one `interrupted` line for Ctrl-C (exit 130)."""
 from __future__ import annotations
 
 import dataclasses

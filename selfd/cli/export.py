@@ -1,4 +1,4 @@
-"""`python -m selfd.report.export [tracking_uri=sqlite:///mlflow.db] [out=reports/runs]
+"""`selfd-export [tracking_uri=sqlite:///mlflow.db] [out=reports/runs]
 [profile=laptop] [tables=a,b]` (= `make export`): each FINISHED child run of profile `profile`
 of each table -> <out>/<profile>/<table>.jsonl (merged by run_id, so rerunning it is harmless).
 Commit those files: `make report` rebuilds the tables from them without the database."""
@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from selfd.cli import parse, run
+from selfd.cli.base import parse, run
 from selfd.tracking import DEFAULT_URI
 from selfd.tracking.export import RUNS_DIR
 
@@ -19,7 +19,7 @@ class ExportArgs:
     tables: str = ""          # comma-separated table names (default: every selfd/ experiment)
 
 
-def main(argv: list[str]) -> None:
+def command(argv: list[str]) -> None:
     args = parse(ExportArgs, argv)
     from selfd.report.build import DEFAULT_PROFILE
     from selfd.tracking.export import export_runs
@@ -31,5 +31,9 @@ def main(argv: list[str]) -> None:
         print(f"{args.out}: up to date (no new runs of profile {args.profile or DEFAULT_PROFILE})")
 
 
+def main() -> None:
+    run(command)
+
+
 if __name__ == "__main__":
-    run(main)
+    main()

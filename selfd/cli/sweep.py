@@ -1,0 +1,108 @@
+"""`selfd-sweep +table=<name>|all [overrides]`: paper tables as sweeps, logged to MLflow.
+
+    selfd-sweep +table=architecture                       # Table 1, laptop profile
+    selfd-sweep +table=architecture profile=smoke seeds=3
+    selfd-sweep +table=all executor=processes executor.workers=2
+    selfd-sweep +table=architecture 'rows=[bev_none,cil_baseline]'
+    selfd-sweep +table=architecture data=real data.roots.nuscenes=/data/nuscenes
+
+One Hydra app, not Hydra multirun (docs/ARCHITECTURE.md, One Hydra app): every cell is composed with the
+compose API and the stage graph is scheduled by selfd.sweep itself. Overrides on the command
+line apply to every row and win over the table's own. Cells already FINISHED in MLflow are
+skipped, so a rerun (or a rerun after a kill) does only what is missing.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from selfd.cli import base as cli
+from selfd.errors import SelfdError
+
+if TYPE_CHECKING:  # Hydra, MLflow and torch load inside main(): Ctrl-C while they load is one line too
+    from selfd.sweep.cells import Cell
+    from selfd.sweep.run import Settings, SweepResult
+
+_EXPANDED: dict[tuple[str, ...], list[Cell]] = {}  # cells composed before Hydra starts
+
+
+def config_overrides(argv: list[str]) -> list[str] | None:
+    """The config overrides in argv; None when Hydra's own flags (--help, --cfg, ...) are given."""
+    from selfd.sweep.config import override_key
+    if any(a.startswith("-") for a in argv):
+        return None
+    return [a for a in argv if override_key(a).split(".")[0] != "hydra"]
+
+
+def headline(cell: Cell, metrics: dict) -> str:
+    """The table's columns x metrics of one cell, e.g. "nuscenes_singapore/all/ade=1.23"."""
+    table = cell.config["table"]
+    parts = []
+    for col in table.get("columns", []):
+        target = cell.config["source"] if col["target"] == "source" else col["target"]
+        for m in table.get("metrics", []):
+            key = f"{target}/{col['subset']}/{m}"
+            parts.append(f"{key}={metrics[key]:.4g}" if key in metrics else f"{key}=-")
+    return "  ".join(parts)
+
+
+def summary(result: SweepResult, settings: Settings) -> str:
+    n = result.counts
+    lines = [(f"{result.cells} cells: {len(result.logged)} logged FINISHED, {result.skipped} skipped "
+              f"(already FINISHED), {len(result.failed)} FAILED; {n.stages} stages: {n.computed} computed, "
+              f"{n.hits} cache hits; {result.wall_s:.1f} s")]
+    if result.ended:
+        lines.append(f"  {result.ended} RUNNING run{'' if result.ended == 1 else 's'} of dead sweep processes "
+                     "marked KILLED")
+    lines += [f"  {c.table} {c.run_name}: {headline(c, m)}" for c, m in result.logged]
+    lines += [f"  FAILED {f}" for f in result.failed]
+    lines.append(f"MLflow {settings.tracking_uri}: mlflow ui --backend-store-uri {settings.tracking_uri}")
+    return "\n".join(lines)
+
+
+def _task(cfg) -> None:
+    """The Hydra app: run the cells the command line chose, print and keep the summary."""
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import OmegaConf
+
+    from selfd.sweep.cells import expand
+    from selfd.sweep.run import Settings, run_sweep
+    overrides = list(HydraConfig.get().overrides.task)
+    try:
+        cells = _EXPANDED.get(tuple(overrides)) or expand(overrides)
+        settings = Settings.from_config(OmegaConf.to_container(cfg, resolve=True))
+        tables = "+".join(dict.fromkeys(c.table for c in cells))
+        result = run_sweep(cells, settings, name=f"{tables} ({cells[0].config['profile']['name']})")
+    except SelfdError as e:  # here, not in main(): Hydra would print it as a traceback
+        cli.last_line(f"error: {e}", 2)
+    text = summary(result, settings)
+    print(text)
+    (Path(HydraConfig.get().runtime.output_dir) / "summary.txt").write_text(text + "\n")
+    if result.failed:
+        sys.exit(1)
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt  # SIGTERM (e.g. a cluster's time limit): end the MLflow runs as KILLED
+
+
+def command(argv: list[str]) -> None:
+    import hydra
+
+    from selfd.sweep.cells import expand
+    from selfd.sweep.config import CONF_DIR, CONFIG
+    overrides = config_overrides(argv)
+    if overrides is not None:  # config errors as one line, before Hydra reports them its way
+        _EXPANDED[tuple(overrides)] = expand(overrides)
+    hydra.main(config_path=str(CONF_DIR), config_name=CONFIG, version_base=None)(_task)()
+
+
+def main() -> None:
+    signal.signal(signal.SIGTERM, _interrupt)
+    cli.run(command)
+
+
+if __name__ == "__main__":
+    main()
