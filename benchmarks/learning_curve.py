@@ -15,6 +15,7 @@ settings) and the figure reports/learning_curve.png is redrawn from that file.
 from __future__ import annotations
 
 import json
+import statistics
 import sys
 from pathlib import Path
 
@@ -88,14 +89,21 @@ def plot(rows: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    for label in sorted({_setting(p) for p in rows}):
-        pts = sorted((p for p in rows if _setting(p) == label), key=lambda p: p["train_frames"] * p["epochs"])
-        seen = [p["train_frames"] * p["epochs"] for p in pts]
-        ax.plot(seen, [p["ade"] for p in pts], "o-", label=f"BEV planner ({label})")
-        ax.plot(seen, [GATE * p["blind_ade"] for p in pts], "k--", lw=1,
-                label=f"image gate: {GATE} x blind ({label})")
-        ax.plot(seen, [p["blind_ade"] for p in pts], "kx", label="blind (speed + command, no image)")
+    fig, ax = plt.subplots(figsize=(7.2, 4.2))
+    for i, label in enumerate(sorted({_setting(p) for p in rows})):
+        pts = [p for p in rows if _setting(p) == label]
+        colour = f"C{i}"
+        for frames in sorted({p["train_frames"] for p in pts}):  # a line per train split: epochs vary
+            line = sorted((p for p in pts if p["train_frames"] == frames), key=lambda p: p["epochs"])
+            ax.plot([frames * p["epochs"] for p in line], [p["ade"] for p in line], "o-", color=colour,
+                    label=f"BEV planner, {label}" if frames == min(p["train_frames"] for p in pts) else None)
+        for p in pts:
+            ax.annotate(f"{p['train_frames']}x{p['epochs']}", (p["train_frames"] * p["epochs"], p["ade"]),
+                        textcoords="offset points", xytext=(5, 3 - 9 * i), fontsize=6, color=colour)
+    seen = sorted({p["train_frames"] * p["epochs"] for p in rows})
+    blind = [statistics.mean(p["blind_ade"] for p in rows if p["train_frames"] * p["epochs"] == s) for s in seen]
+    ax.plot(seen, blind, "kx", label="blind (speed + command, no image)")
+    ax.plot(seen, [GATE * b for b in blind], "k--", lw=1, label=f"image gate: {GATE} x blind")
     ax.set_xscale("log")
     ticks = sorted({p["train_frames"] * p["epochs"] for p in rows})
     ax.set_xticks(ticks, [f"{t / 1000:.1f}K" for t in ticks])
