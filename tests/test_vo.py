@@ -89,6 +89,12 @@ def test_two_view_geometry_recovers_a_known_step():
     np.testing.assert_allclose(predict_points(p1[road], cam, 0.05, 1.2), p2[road], atol=0.01)
 
 
+def test_degenerate_pair_is_none_not_an_opencv_assertion():
+    """Zero flow makes OpenCV's 5-point solver assert (seen on a laptop-profile web clip)."""
+    points = np.random.default_rng(0).uniform(0, 50, (20, 2))
+    assert relative_pose(points, points.copy(), intrinsic(96, 54, 70.0), 1.0) is None
+
+
 @pytest.mark.xfail(strict=True, reason="known VO weakness (selfd/vo/odometry.py docstring): on a straight road "
                    "LK under-measures the first ~3 s of motion (0.5 of 0.8 m steps); a 1 deg pitch error used to "
                    "cancel it before the scene looks were redrawn. Passing again means VO improved: drop this mark.")

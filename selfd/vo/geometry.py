@@ -33,7 +33,10 @@ def relative_pose(p1: np.ndarray, p2: np.ndarray, k: np.ndarray,
     None when the geometry is degenerate."""
     if len(p1) < MIN_POINTS:
         return None
-    e, mask = cv2.findEssentialMat(p1, p2, k, cv2.RANSAC, 0.999, threshold_px)
+    try:
+        e, mask = cv2.findEssentialMat(p1, p2, k, cv2.RANSAC, 0.999, threshold_px)
+    except cv2.error:  # the 5-point solver asserts on some degenerate samples (e.g. zero flow)
+        return None
     if e is None or e.shape[0] < 3:
         return None
     count, r, t, mask = cv2.recoverPose(e[:3], p1, p2, k, mask=mask)
