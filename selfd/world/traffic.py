@@ -95,14 +95,16 @@ class Episode:
 
 
 class _Driver:
-    """One expert-driven vehicle: its route path, profile and progress s along the path."""
+    """One expert-driven vehicle: its route path (from `start_s` metres along directed edge
+    `edge`), its driver profile, its progress s along the path and the speed it plans at each
+    path sample."""
 
-    def __init__(self, lanes: LaneGraph, de: int, s: float, prof: DriverProfile, length: float,
+    def __init__(self, lanes: LaneGraph, edge: int, start_s: float, profile: DriverProfile, length: float,
                  width: float, route: list[int] | None):
-        self.path, self.prof, self.length, self.width = Path(lanes, de, s), prof, length, width
-        self.s, self.held, self.final, self.vprof = 0.0, [], False, None
+        self.path, self.profile, self.length, self.width = Path(lanes, edge, start_s), profile, length, width
+        self.s, self.held, self.final, self.planned_speed = 0.0, [], False, None
         self.checked_s, self.block_s = 0.0, None
-        self.todo = None if route is None else list(route[1:])
+        self.route_left = None if route is None else list(route[1:])  # edges not yet in the path
 
     def project(self, x: float, y: float) -> float:
         """Move s to the path point nearest (x, y); return the signed lateral offset (+left)."""
@@ -119,32 +121,32 @@ class _Driver:
 
     def plan(self, lanes: LaneGraph, rng: np.random.Generator, parked: np.ndarray) -> None:
         """Keep HORIZON metres of route ahead; recompute the speed profile when it grows."""
-        grew = self.vprof is None
-        while self.todo:  # a given route is planned whole
-            self.path.extend(self.todo.pop(0))
-        self.final = self.todo is not None
+        grew = self.planned_speed is None
+        while self.route_left:  # a given route is planned whole
+            self.path.extend(self.route_left.pop(0))
+        self.final = self.route_left is not None
         while self.path.end_s - self.s < HORIZON and not self.final:
             self.path.extend(int(rng.choice(lanes.options(self.path.edges[-1]))))
             grew = True
         if grew:
             self.path.trim(self.s - 30.0)
-            self.vprof = self._speed_profile(parked)
+            self.planned_speed = self._speed_profile(parked)
 
     def _speed_profile(self, parked: np.ndarray) -> np.ndarray:
-        p, prof = self.path, self.prof
-        v = np.minimum(prof.cruise, np.sqrt(prof.lat_accel / np.maximum(np.abs(p.curvature), 1e-6)))
+        p, profile = self.path, self.profile
+        v = np.minimum(profile.cruise, np.sqrt(profile.lat_accel / np.maximum(np.abs(p.curvature), 1e-6)))
         for m in p.maneuvers:
             if m.command != FORWARD:
                 turn = slice(p.index(m.s_entry), p.index(m.s_exit) + 1)
-                v[turn] = np.minimum(v[turn], prof.turn_speed)
+                v[turn] = np.minimum(v[turn], profile.turn_speed)
         blocked = self._blocked(parked)
         if blocked is not None:  # stop behind a parked car in the lane instead of hitting it
-            v[max(p.index(blocked - self.length / 2 - prof.min_gap), 0):] = 0.0
+            v[max(p.index(blocked - self.length / 2 - profile.min_gap), 0):] = 0.0
         if self.final:
             v[-1] = 0.0
         s = DS * np.arange(len(v))
-        q = np.minimum.accumulate((v ** 2 + 2 * prof.max_decel * s)[::-1])[::-1]
-        return np.sqrt(np.maximum(q - 2 * prof.max_decel * s, 0.0))
+        q = np.minimum.accumulate((v ** 2 + 2 * profile.max_decel * s)[::-1])[::-1]
+        return np.sqrt(np.maximum(q - 2 * profile.max_decel * s, 0.0))
 
     def _blocked(self, parked: np.ndarray) -> float | None:
         """Arc length of the first path sample whose footprint would touch a parked car, if
@@ -191,14 +193,15 @@ class TrafficWorld:
             if len(self.drivers) == n_traffic + 1:
                 break
             ego = not self.drivers
-            de = route[0] if ego and route else int(self.rng.integers(len(self.lanes)))
-            lane_len = (len(self.lanes.lanes[de]) - 1) * DS
-            s = 0.0 if ego and route else self.rng.uniform(3.0, max(lane_len - 3.0, 3.0))
-            xy = self.lanes.lanes[de][min(int(s / DS), len(self.lanes.lanes[de]) - 1)]
+            edge = route[0] if ego and route else int(self.rng.integers(len(self.lanes)))
+            lane = self.lanes.lanes[edge]
+            start_s = 0.0 if ego and route else self.rng.uniform(3.0, max((len(lane) - 1) * DS - 3.0, 3.0))
+            xy = lane[min(int(start_s / DS), len(lane) - 1)]
             if any(np.hypot(*(xy - st[:2])) < 25.0 for st in states):
                 continue
             size = (EGO_LENGTH, EGO_WIDTH) if ego else (self.rng.uniform(4.0, 5.0), self.rng.uniform(1.75, 2.0))
-            d = _Driver(self.lanes, de, s, self.profile.sample(self.rng), *size, route if ego else None)
+            d = _Driver(self.lanes, edge, start_s, self.profile.sample(self.rng), *size,
+                        route if ego else None)
             d.plan(self.lanes, self.rng, self.parked)
             states.append(np.array([*d.path.xy[0], d.path.heading[0], self._start_speed(d)]))
             self.drivers.append(d)
@@ -209,9 +212,9 @@ class TrafficWorld:
         self.wheelbase = 0.6 * self.size[:, 0]
         self.height = self.rng.uniform(1.4, 1.9, len(self.drivers))
         self.color = CAR_PAINT[self.rng.integers(len(CAR_PAINT), size=len(self.drivers))]
-        prof = [d.prof for d in self.drivers]
-        self.amax, self.bcomf = np.array([p.max_accel for p in prof]), np.array([p.max_decel for p in prof])
-        self.headway, self.gap0 = np.array([p.headway for p in prof]), np.array([p.min_gap for p in prof])
+        of = lambda name: np.array([getattr(d.profile, name) for d in self.drivers])  # noqa: E731
+        self.amax, self.bcomf = of("max_accel"), of("max_decel")
+        self.headway, self.gap0 = of("headway"), of("min_gap")
         self._announce()
 
     def _check_route(self, route: list[int]) -> None:
@@ -225,7 +228,7 @@ class TrafficWorld:
         """The profile speed, but slow enough to stop before the first intersection."""
         entry = d.path.maneuvers[0].s_entry if d.path.maneuvers else np.inf
         room = max(entry - d.s - d.length / 2 - 3.0, 0.0)
-        return float(min(d.vprof[0], np.sqrt(2 * d.prof.max_decel * room)))
+        return float(min(d.planned_speed[0], np.sqrt(2 * d.profile.max_decel * room)))
 
     # ---- what the ego sees ----
 
@@ -311,7 +314,7 @@ class TrafficWorld:
             if m < len(LOOK):
                 pts[i, m:], ahead[i, m:] = p.xy[-1], (len(p.xy) - 1 - i0) * DS
             target[i] = p.xy[p.index(d.s + min(max(3.0 + 0.5 * v, 4.0), 10.0))]
-            v_target[i] = d.vprof[p.index(d.s + 0.5 * v + 0.5)]
+            v_target[i] = d.planned_speed[p.index(d.s + 0.5 * v + 0.5)]
         return pts, ahead, target, v_target
 
     def _leads(self, pts: np.ndarray, ahead: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -339,7 +342,7 @@ class TrafficWorld:
             self.holders[m.node].discard(i)
         m = next((m for m in d.path.maneuvers if m.s_exit > rear and m not in d.held), None)
         v = self.state[i, 3]
-        if m is None or (dist := m.s_entry - d.s - d.length / 2) > v * v / (2 * d.prof.max_decel) + 10.0:
+        if m is None or (dist := m.s_entry - d.s - d.length / 2) > v * v / (2 * d.profile.max_decel) + 10.0:
             return gap, v_lead
         room = m.s_exit - d.s + d.length / 2 + 1.0
         # an externally driven ego takes the junction, unless it queues behind someone waiting for it
