@@ -23,7 +23,7 @@ report:  ## reports/runs/**.jsonl + mlflow.db (if any) -> reports/<table>.md/.te
 
 preview:  ## contact sheet of every world preset -> reports/preview_<preset>.png
 	for p in nuscenes_boston nuscenes_singapore argoverse waymo web; do \
-		$(PY) -m selfd.cli.preview preset=$$p out=reports/preview_$$p.png || exit 1; done
+		$(PY) -m selfd.cli.preview source=$$p out=reports/preview_$$p.png || exit 1; done
 
 clean:
 	rm -rf cache data .pytest_cache

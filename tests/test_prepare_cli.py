@@ -89,7 +89,7 @@ def test_real_data_through_the_cli_is_the_adapters(name, tmp_path, monkeypatch, 
     extra, adapter_samples = make(root)
     out = tmp_path / "out"
     status, stdout, err = run_cli(monkeypatch, capsys, f"source={source}", f"root={root}", f"out={out}",
-                                  "size=80x45", *extra)
+                                  "image_size=[80,45]", *extra)
     assert status == 0 and not err.strip().startswith("error")
     store = Store(out)
     assert stdout.startswith(f"wrote {out}: {len(store)} samples from {source} data at {root}")
@@ -102,7 +102,7 @@ def test_real_data_through_the_cli_is_the_adapters(name, tmp_path, monkeypatch, 
 
 def test_a_world_preset_records_preset_and_seed(tmp_path, monkeypatch, capsys):
     out = tmp_path / "w"
-    status, stdout, _ = run_cli(monkeypatch, capsys, "source=waymo", "samples=2", "size=48x32", "workers=1",
+    status, stdout, _ = run_cli(monkeypatch, capsys, "source=waymo", "samples=2", "image_size=[48,32]", "workers=1",
                                 "seed=3", f"out={out}")
     assert status == 0 and "from world preset waymo (seed 3)" in stdout
     assert Store(out).origin == {"kind": "world", "name": "waymo", "root": None, "files": None,
@@ -161,7 +161,7 @@ def test_a_faulty_dataset_is_one_error_line(name, tmp_path, monkeypatch, capsys)
     root, out = tmp_path / "data", tmp_path / "out"
     make(root)
     status, stdout, err = run_cli(monkeypatch, capsys, f"source={source}", f"root={root}", f"out={out}",
-                                  "size=80x45", *extra)
+                                  "image_size=[80,45]", *extra)
     assert status == 2 and "wrote" not in stdout
     assert err.startswith("error: ") and err.count("\n") == 1 and message in err, err
     assert not out.exists() and not list(tmp_path.glob("out.tmp-*"))
@@ -188,7 +188,7 @@ def test_unreadable_videos_are_a_counted_skip(tmp_path, monkeypatch, capsys):
     write_video(tmp_path / "v" / "a.mp4", seconds=1.0)
     (tmp_path / "v" / "b.mp4").write_bytes(b"\x00" * 1000)
     status, stdout, _ = run_cli(monkeypatch, capsys, "source=video", f"root={tmp_path / 'v'}",
-                                f"out={tmp_path / 'out'}", "size=80x45")
+                                f"out={tmp_path / 'out'}", "image_size=[80,45]")
     assert status == 0 and "skipped 1 unreadable video file(s), e.g. " in stdout
     assert len(Store(tmp_path / "out")) == 2
 

@@ -128,7 +128,7 @@ def test_hours_table_and_curve(report):
 def test_no_runs_yet(tmp_path):
     uri = f"sqlite:///{tmp_path}/absent.db"
     (tmp_path / "tables").mkdir()
-    main([f"tracking_uri={uri}", f"out={tmp_path}/reports", f"tables={tmp_path}/tables"])
+    main([f"tracking_uri={uri}", f"out={tmp_path}/reports", f"table_dir={tmp_path}/tables"])
     arch = (tmp_path / "reports" / "architecture.md").read_text()
     assert "No runs yet" in arch and "| bev_command_speed | yes | yes | 1.14 |" in " ".join(arch.split())
     assert "±" not in arch and "No runs yet" in (tmp_path / "reports" / "architecture.tex").read_text()

@@ -82,7 +82,7 @@ def test_architecture_end_to_end_then_rerun_computes_nothing(tmp_path, monkeypat
     # the single-run command with the settings of a row is that row's cache entry
     from selfd.cli.evaluate import command as evaluate_main
     from selfd.cli.train import command as train_main
-    folder = train_main(["data=nuscenes_boston", "model=bev_multi", *SMOKE])
+    folder = train_main(["source=nuscenes_boston", "model=bev_multi", *SMOKE])
     row = next(c for c in expand(overrides) if c.row == "bev_command_speed")
     assert folder.name == row.plan.nodes["train"].key and count(cache, "computed") == 24
     metrics = evaluate_main([f"checkpoint={folder.name[:8]}", "target=nuscenes_singapore", *SMOKE,

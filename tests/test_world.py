@@ -82,7 +82,7 @@ def test_night_scenes_are_darker():
 
 
 def test_prepare_is_deterministic_and_seeded(tmp_path):
-    common = ["source=argoverse", "samples=50", "size=48x32", "workers=2"]
+    common = ["source=argoverse", "samples=50", "image_size=[48,32]", "workers=2"]
     for name, seed in (("a", 0), ("b", 0), ("c", 1)):
         assert prepare(*common, f"seed={seed}", f"out={tmp_path / name}").returncode == 0
     a, b, c = (Store(tmp_path / n) for n in "abc")
@@ -92,7 +92,7 @@ def test_prepare_is_deterministic_and_seeded(tmp_path):
 
 def test_prepare_web_renders_video_and_reads_it_back(tmp_path):
     out = tmp_path / "web"
-    r = prepare("source=web", "hours=0.01", "fps=1", "video_fps=4", "size=48x32", f"out={out}")
+    r = prepare("source=web", "hours=0.01", "fps=1", "video_fps=4", "image_size=[48,32]", f"out={out}")
     assert r.returncode == 0, r.stderr
     store = Store(out)
     stats = web_statistics(WebSpec(0.01, 3600.0, 4.0, (48, 32)), fps=1.0)  # 36 s: two 20-30 s clips

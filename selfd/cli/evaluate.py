@@ -1,4 +1,4 @@
-"""Evaluate one planner on one dataset: ADE, FDE and collision rate per condition subset.
+"""`selfd-evaluate`: one planner on one dataset, ADE, FDE and collision rate per condition subset.
 
     selfd-evaluate checkpoint=<key> target=nuscenes_singapore
     selfd-evaluate checkpoint=path/to/model.pt target=argoverse profile=smoke out=m.json
@@ -61,9 +61,7 @@ def check_size(folder: Path, cfg: dict) -> None:
 
 
 def command(argv: list[str]) -> dict | None:
-    if argv[:1] in (["-h"], ["--help"]):
-        print(__doc__)
-        return None
+    show_cfg, argv = cli.conf_flags(argv, __doc__)
     from selfd.evaluate.metrics import write_json
     from selfd.stages import METRICS, Cache
     from selfd.stages.evaluate import evaluate_planner
@@ -75,6 +73,8 @@ def command(argv: list[str]) -> dict | None:
     own, overrides = split_args(argv)
     cfg, settings = single_run_config(overrides)
     check_options(cfg)
+    if show_cfg:
+        return cli.print_config(own | cfg)
     cache = Cache(settings.cache_dir)
     folder = find_checkpoint(own["checkpoint"], cache)
     check_size(folder, cfg)

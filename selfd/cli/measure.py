@@ -12,7 +12,7 @@ from selfd.cli.base import parse, run
 
 @dataclass
 class MeasureArgs:
-    videos: str = ""
+    videos: str = ""  # a folder of rendered web videos with their .truth.npz (data/web.videos)
     hfov_deg: float | None = None  # the camera the VO assumes (default: VOConfig's, 65 deg)
     camera_height: float | None = None  # metres (default: VOConfig's, 1.5)
     fps: float = 2.0
@@ -21,7 +21,7 @@ class MeasureArgs:
 
 
 def command(argv: list[str]):
-    args = parse(MeasureArgs, argv)
+    args = parse(MeasureArgs, argv, __doc__)
     from selfd.vo.measure import measure_vo
     from selfd.vo.odometry import VOConfig
     camera = {"hfov_deg": args.hfov_deg, "camera_height": args.camera_height}

@@ -1,6 +1,6 @@
 """`selfd-preview`: a contact sheet of a world preset, frames with their waypoints on a BEV inset.
 
-    selfd-preview preset=nuscenes_singapore out=reports/preview.png
+    selfd-preview source=nuscenes_singapore out=reports/preview.png image_size=[200,112]
 """
 from __future__ import annotations
 
@@ -13,21 +13,21 @@ from selfd.errors import SelfdError
 
 @dataclass
 class PreviewArgs:
-    preset: str = "nuscenes_boston"
+    source: str = "nuscenes_boston"  # a world preset
     out: str = "preview.png"
     scenes: int = 12  # one frame from each of this many scenes
-    size: tuple[int, int] = (200, 112)
+    image_size: tuple[int, int] = (200, 112)  # W x H of the rendered frames
     seed: int = 0
     split: str = "train"
 
 
 def command(argv: list[str]) -> Path:
-    args = parse(PreviewArgs, argv)
+    args = parse(PreviewArgs, argv, __doc__, old={"preset": "source", "size": "image_size"})
     import cv2
 
     from selfd.world.generate import SplitSpec
     from selfd.world.preview import contact_sheet, pick_frames
-    spec = SplitSpec(args.preset, args.split, samples=1, image_size=args.size, seed=args.seed)
+    spec = SplitSpec(args.source, args.split, samples=1, image_size=args.image_size, seed=args.seed)
     picked = pick_frames(spec, args.scenes)
     out = Path(args.out)
     try:
@@ -39,7 +39,7 @@ def command(argv: list[str]) -> Path:
     if not cv2.imwrite(str(tmp), sheet):
         raise SelfdError(f"{out}: cannot write the image")
     tmp.replace(out)
-    print(f"wrote {out} ({len(picked)} frames of {args.preset})")
+    print(f"wrote {out} ({len(picked)} frames of {args.source})")
     return out
 
 

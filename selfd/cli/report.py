@@ -1,30 +1,33 @@
-"""`selfd-report [tracking_uri=sqlite:///mlflow.db] [out=reports] [profile=laptop]
-[runs=<out>/runs]` (= `make report`): the tables of one profile from the run exports under
-`runs` and the database. The default profile writes <out>/, another one <out>/<profile>/."""
+"""`selfd-report` (= `make report`): the tables of one profile from the run exports under
+`runs` and the database. The default profile writes <out>/, another one <out>/<profile>/.
+
+    selfd-report
+    selfd-report profile=smoke tracking_uri=sqlite:///mlflow.db
+"""
 from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
 
 from selfd.cli.base import parse, run
-from selfd.tracking import DEFAULT_URI
 
 
 @dataclass
 class ReportArgs:
-    tracking_uri: str = DEFAULT_URI
+    tracking_uri: str = ""    # default: sqlite:///mlflow.db (selfd.tracking.DEFAULT_URI)
     out: str = "reports"
-    tables: str = ""          # the table configs (default: the project's conf/table)
+    table_dir: str = ""       # the table configs (default: the project's conf/table)
     profile: str = ""         # default: DEFAULT_PROFILE (laptop)
     runs: str = ""            # the run exports (default: <out>/runs)
 
 
 def command(argv: list[str]) -> None:
-    args = parse(ReportArgs, argv)
+    args = parse(ReportArgs, argv, __doc__, old={"tables": "table_dir"})
     from selfd.report.build import DEFAULT_PROFILE, TABLE_DIR, build_report, profile_dir
     from selfd.report.layouts import LAYOUTS  # after parsing: a bad option fails fast
+    from selfd.tracking import DEFAULT_URI
     profile = args.profile or DEFAULT_PROFILE
-    written = build_report(args.tracking_uri, args.out, args.tables or TABLE_DIR, profile=profile,
+    written = build_report(args.tracking_uri or DEFAULT_URI, args.out, args.table_dir or TABLE_DIR, profile=profile,
                            runs_dir=args.runs or None)
     for path in written:
         print(path)

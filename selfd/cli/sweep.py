@@ -5,6 +5,9 @@
     selfd-sweep +table=all executor=processes executor.workers=2
     selfd-sweep +table=architecture 'rows=[bev_none,cil_baseline]'
     selfd-sweep +table=architecture data=real data.roots.nuscenes=/data/nuscenes
+    selfd-sweep +table=architecture profile=smoke --show-rows   # each cell and its stage keys; runs nothing
+    selfd-sweep +table=architecture profile=smoke --cfg job     # each cell's resolved config; runs nothing
+    eval "$(selfd-sweep -sc install=bash)"                      # tab completion of groups and keys
 
 One Hydra app, not Hydra multirun (docs/ARCHITECTURE.md, One Hydra app): every cell is composed with the
 compose API and the stage graph is scheduled by selfd.sweep itself. Overrides on the command
@@ -34,6 +37,27 @@ def config_overrides(argv: list[str]) -> list[str] | None:
     if any(a.startswith("-") for a in argv):
         return None
     return [a for a in argv if override_key(a).split(".")[0] != "hydra"]
+
+
+def check_table_choice(overrides: list[str]) -> None:
+    """`table=x` without the +: the root config has no table, so Hydra would only say "unknown
+    option 'table'"; say what to type."""
+    from selfd.sweep.config import ConfigError, override_key
+    for o in overrides:
+        if override_key(o) == "table" and not o.startswith("+"):
+            raise ConfigError(f"{o}: a table is added to the config, not set in it: type +{o}")
+
+
+
+
+def show_cells(cells: list[Cell], what: str) -> None:
+    """Each cell of the command line: its stage keys (rows) or its resolved config (configs)."""
+    for c in cells:
+        print(f"# {c.table} {c.run_name} (cell {c.key})")
+        if what == "rows":
+            print("\n".join(f"  {role}: {node.ref}" for role, node in sorted(c.plan.nodes.items())))
+        else:
+            cli.print_config(c.config)
 
 
 def headline(cell: Cell, metrics: dict) -> str:
@@ -89,13 +113,20 @@ def _interrupt(signum, frame) -> None:
 
 
 def command(argv: list[str]) -> None:
+    if any(a in cli.HELP for a in argv):  # ours first, then Hydra's groups and config
+        print(__doc__.strip() + "\n")
+    rows, argv = cli.take(argv, "--show-rows")  # print the cells and run nothing
+    configs, argv = cli.take(argv, *cli.CFG_JOB)
+    check_table_choice(argv)
     import hydra
 
-    from selfd.sweep.cells import expand
     from selfd.sweep.config import CONF_DIR, CONFIG
     overrides = config_overrides(argv)
-    if overrides is not None:  # config errors as one line, before Hydra reports them its way
-        _EXPANDED[tuple(overrides)] = expand(overrides)
+    if rows or configs or overrides is not None:  # torch loads here, not for --help or a TAB
+        from selfd.sweep.cells import expand
+        if rows or configs:
+            return show_cells(expand(argv), "rows" if rows else "configs")
+        _EXPANDED[tuple(overrides)] = expand(overrides)  # config errors in one line, before Hydra's
     hydra.main(config_path=str(CONF_DIR), config_name=CONFIG, version_base=None)(_task)()
 
 

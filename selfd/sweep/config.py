@@ -92,6 +92,22 @@ def _one_line(exc: Exception) -> str:
     return f"{first} (at {full_key})" if full_key else first
 
 
+def parse_overrides(argv: list[str]) -> list[tuple[str, object, str]]:
+    """`key=value` arguments in Hydra's override grammar, for the commands whose options are a
+    dataclass (selfd/cli/base.py): (key, plain value, the text after `=`); ConfigError in one line."""
+    bad = next((a for a in argv if "=" not in a), None)
+    if bad is not None:
+        raise ConfigError(f"argument {bad!r}: expected key=value")
+    try:
+        parsed = OverridesParser.create().parse_overrides(list(argv))
+    except HydraException as e:
+        raise ConfigError(_one_line(e)) from None
+    for o, text in zip(parsed, argv):
+        if o.is_sweep_override():
+            raise ConfigError(f"{text}: one value per option (a list is written [a,b])")
+    return [(o.key_or_group, o.value(), text.split("=", 1)[1]) for o, text in zip(parsed, argv)]
+
+
 def compose_config(overrides: list[str]) -> dict:
     """conf/config.yaml with `overrides`, resolved to plain data; ConfigError in one line."""
     return Composer()(overrides)

@@ -34,14 +34,14 @@ def _union(hint) -> bool:
     return typing.get_origin(hint) in (typing.Union, types.UnionType)
 
 
-def _fits(value, hint) -> bool:
+def fits(value, hint) -> bool:
     """Whether `value` (plain config data) can be the field of type `hint`; types the checks
     here do not know (a Camera) are left to the stage."""
     if _union(hint):
-        return any(_fits(value, a) for a in typing.get_args(hint))
+        return any(fits(value, a) for a in typing.get_args(hint))
     if typing.get_origin(hint) is tuple:
         args = [a for a in typing.get_args(hint) if a is not Ellipsis]
-        return isinstance(value, (list, tuple)) and all(_fits(v, args[min(i, len(args) - 1)])
+        return isinstance(value, (list, tuple)) and all(fits(v, args[min(i, len(args) - 1)])
                                                         for i, v in enumerate(value))
     if hint is int:
         return _is_int(value)
@@ -52,11 +52,11 @@ def _fits(value, hint) -> bool:
     return isinstance(value, dict) if dataclasses.is_dataclass(hint) else True
 
 
-def _name(hint) -> str:
+def type_name(hint) -> str:
     if _union(hint):
-        return " or ".join(_name(a) for a in typing.get_args(hint))
+        return " or ".join(type_name(a) for a in typing.get_args(hint))
     if typing.get_origin(hint) is tuple:
-        return f"a list of {_name(typing.get_args(hint)[0]).removeprefix('an ').removeprefix('a ')}s"
+        return f"a list of {type_name(typing.get_args(hint)[0]).removeprefix('an ').removeprefix('a ')}s"
     return _NAMES.get(hint, getattr(hint, "__name__", str(hint)))
 
 
@@ -66,8 +66,8 @@ def _check(values: dict, cls, prefix: str) -> None:
         if field.name not in values:
             continue
         value, hint, key = values[field.name], hints[field.name], f"{prefix}.{field.name}"
-        if not _fits(value, hint):
-            raise ConfigError(f"{key}={value!r}: expected {_name(hint)} ({cls.__name__}.{field.name})")
+        if not fits(value, hint):
+            raise ConfigError(f"{key}={value!r}: expected {type_name(hint)} ({cls.__name__}.{field.name})")
         if dataclasses.is_dataclass(hint) and isinstance(value, dict):
             _check(value, hint, key)
 

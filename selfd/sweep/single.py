@@ -7,20 +7,21 @@ from pathlib import Path
 from selfd.errors import SelfdError
 from selfd.stages import Cache, Node
 from selfd.sweep.build import evaluate_node, prepare_node, train_node
-from selfd.sweep.config import compose_config, group_options, override_key
+from selfd.sweep.config import ConfigError, compose_config, group_options, override_key
 from selfd.sweep.executors import describe
 from selfd.sweep.run import Settings, run_nodes
 
 
 def single_run_config(argv: list[str]) -> tuple[dict, Settings]:
-    """Compose conf/ from `key=value` arguments; `data=<dataset>` names the training dataset
-    (it sets `source`), while data=synthetic|real still picks the data family."""
-    overrides = []
+    """Compose conf/ from `key=value` arguments, as the sweep does: `source=<dataset>` is the
+    training dataset and data=synthetic|real the data family (a dataset given as data=<name>, as
+    these commands once took it, is refused with a line naming source=)."""
     for a in argv:
-        if override_key(a) == "data" and a.split("=", 1)[1] not in group_options("data"):
-            a = f"source={a.split('=', 1)[1]}"
-        overrides.append(a)
-    cfg = compose_config(overrides)
+        value = a.split("=", 1)[-1]
+        if override_key(a) == "data" and value not in group_options("data"):
+            raise ConfigError(f"data={value}: data= picks the data family ({', '.join(group_options('data'))}); "
+                              f"the dataset to train on is source={value}")
+    cfg = compose_config(argv)
     return cfg, Settings.from_config(cfg)
 
 
