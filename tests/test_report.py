@@ -85,8 +85,9 @@ def test_table_cells_mean_std_best_and_paper(report):
     assert "Scaled-down setting: profile smoke (profile.backbone=resnet18)" in md
     assert "must not be mistaken" in md
     tex = (out / "architecture.tex").read_text()
-    assert r"\textbf{1.00 $\pm$ 0.00} (1.21)" in tex and r"bev\_single\_branch" in tex
-    assert "must not be mistaken" in tex and r"2.00 $\pm$ 0.14 (1.86)" in tex
+    single = tex[tex.index(r"bev\_single\_branch & "):].splitlines()[:2]  # ours, then the paper's below
+    assert single[0].split(" & ")[3] == r"\textbf{1.00 $\pm$ 0.00}" and r"{\footnotesize (1.21)}" in single[1]
+    assert "not the paper's setting" in tex and r"2.00 $\pm$ 0.14" in tex and tex.isascii()
     assert {p.name for p in written} >= {"architecture.md", "architecture.tex", "index.md", "hours.png"}
 
 

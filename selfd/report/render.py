@@ -51,25 +51,32 @@ def ours_text(stat, metric: str, counts: bool, style: Style, best: bool) -> str:
     return style.bold(text) if best else text
 
 
+def paper_text(grid: Grid, row, column, layout: Layout, style: Style) -> str:
+    paper = grid.paper.get((row, column))
+    return style.dash if paper is None else number(paper, column[2], layout.counts)
+
+
+def our_text(grid: Grid, row, column, layout: Layout, style: Style) -> str:
+    return ours_text(grid.ours.get((row, column)), column[2], layout.counts, style, (row, column) in grid.best)
+
+
+def flag_frame(grid: Grid, flags: pd.DataFrame, style: Style) -> pd.DataFrame:
+    """The row descriptors (Table 1's Command / Speed) of the grid's rows, a dash where unknown."""
+    if flags.empty:
+        return pd.DataFrame(index=range(len(grid.rows)))
+    return flags.reindex(list(grid.rows)).fillna(style.dash).reset_index(drop=True).rename(columns=style.escape)
+
+
 def grid_frame(grid: Grid, layout: Layout, flags: pd.DataFrame, style: Style, with_ours=True) -> pd.DataFrame:
     """Cells "ours (paper)"; with_ours=False gives the paper's numbers alone."""
     table = {}
     for column in grid.columns:
-        metric, cells = column[2], []
-        for row in grid.rows:
-            paper = grid.paper.get((row, column))
-            paper_text = style.dash if paper is None else number(paper, metric, layout.counts)
-            if with_ours:
-                ours = ours_text(grid.ours.get((row, column)), metric, layout.counts, style,
-                                 (row, column) in grid.best)
-                cells.append(f"{ours} ({paper_text})")
-            else:
-                cells.append(paper_text)
+        cells = [paper_text(grid, row, column, layout, style) for row in grid.rows]
+        if with_ours:
+            cells = [f"{our_text(grid, row, column, layout, style)} ({p})" for row, p in zip(grid.rows, cells)]
         table[style.escape(column_label(column, layout.counts) + ("" if with_ours else " (paper)"))] = cells
-    frame = pd.DataFrame(table, index=[style.escape(row_label(r, layout)) for r in grid.rows])
-    if not flags.empty:
-        known = flags.reindex([r for r in grid.rows]).fillna(style.dash)
-        frame = pd.concat([known.set_axis(frame.index).rename(columns=style.escape), frame], axis=1)
+    frame = pd.concat([flag_frame(grid, flags, style), pd.DataFrame(table)], axis=1)
+    frame.index = [style.escape(row_label(r, layout)) for r in grid.rows]
     frame.index.name = "row"
     return frame
 

@@ -8,8 +8,9 @@ import pandas as pd
 from selfd.report import paper as paper_tables
 from selfd.report.aggregate import REPORT_ROW, group_runs, groups, runs_to_long, summarize
 from selfd.report.grid import build_grid, choose_columns
+from selfd.report.latex import NEEDS, caption, comment, latex_table, setting_note, tex_text
 from selfd.report.layouts import Layout
-from selfd.report.render import LATEX, MARKDOWN, grid_frame, header_line, legend, setting_notes, tex_escape
+from selfd.report.render import MARKDOWN, grid_frame, header_line, legend, setting_notes
 from selfd.report.table_conf import declared_columns, declared_rows
 
 
@@ -49,11 +50,6 @@ def _markdown(frame: pd.DataFrame) -> str:
     return frame.to_markdown(disable_numparse=True)  # keep our "1.50", tabulate would print 1.5
 
 
-def _latex(frame: pd.DataFrame, caption: str, label: str) -> str:
-    return frame.rename_axis(None).to_latex(escape=False, caption=tex_escape(caption), label=label,
-                                            position="ht")
-
-
 def _group_section(layout: Layout, paper: dict, conf: dict, runs: pd.DataFrame, profile: str, data: str,
                    variants: list[str]):
     """Markdown section, LaTeX table and stats of one (profile, data) group."""
@@ -67,9 +63,9 @@ def _group_section(layout: Layout, paper: dict, conf: dict, runs: pd.DataFrame, 
         md += [f"> **Note.** {note}", ""]
     md += [legend(layout), "", _markdown(grid_frame(grid, layout, flags, MARKDOWN)), ""]
     title = paper_tables.paper_title(layout, paper)
-    caption = f"{layout.label}: {title}, ours (paper). {header}. " + " ".join(notes)
-    tex = "".join(f"% {tex_escape(v)}\n" for v in variants)
-    tex += _latex(grid_frame(grid, layout, flags, LATEX), caption, f"tab:{layout.name}-{profile}-{data}")
+    tex = "".join(comment(v) for v in variants)
+    tex += latex_table(grid, layout, flags, caption(title, layout), f"tab:{layout.name}-{profile}-{data}",
+                       setting_note(profile, data, runs))
     return "\n".join(md), tex, stats
 
 
@@ -78,7 +74,7 @@ def _no_runs(layout: Layout, paper: dict, conf: dict) -> tuple[str, str]:
     cells, flags, rows, columns = _axes(layout, paper, conf, empty)
     command = f"python -m selfd.sweep +table={layout.name}"
     md = [f"**No runs yet.** Run `{command}`, then `make report`.", ""]
-    tex = f"% {layout.label}: no runs yet ({command})\n"
+    tex = comment(f"{layout.label}: no runs yet ({command})")
     note = paper_tables.paper_note(layout, paper)
     md += [f"Paper: {note}", ""] if note else []
     if not cells.empty:
@@ -86,10 +82,10 @@ def _no_runs(layout: Layout, paper: dict, conf: dict) -> tuple[str, str]:
         md += ["The paper's numbers, for reference:", "",
                _markdown(grid_frame(grid, layout, flags, MARKDOWN, with_ours=False)), ""]
         title = paper_tables.paper_title(layout, paper)
-        caption = f"{layout.label}: {title}. No runs yet: the paper's numbers only."
-        tex += _latex(grid_frame(grid, layout, flags, LATEX, with_ours=False), caption, f"tab:{layout.name}")
+        tex += latex_table(grid, layout, flags, f"{title}. No runs yet: the paper's numbers only.",
+                           f"tab:{layout.name}", with_ours=False)
     else:
-        tex += f"\\paragraph{{{tex_escape(layout.label)}}} No runs yet.\n"
+        tex += f"\\paragraph{{{tex_text(layout.label)}}} No runs yet.\n"
     return "\n".join(md), tex
 
 
@@ -99,7 +95,7 @@ def table_report(layout: Layout, paper: dict, conf: dict, runs: pd.DataFrame,
     title = paper_tables.paper_title(layout, paper)
     head = [f"# {layout.label}: {title}", "",
             f"Experiment `selfd/{layout.name}` (`python -m selfd.sweep +table={layout.name}`).", ""]
-    banner = f"% {layout.label}: {title}. Written by python -m selfd.report.\n"
+    banner = comment(f"{layout.label}: {title}. Written by python -m selfd.report.") + NEEDS
     report = TableReport(layout, title, "", banner)
     if runs.empty:
         md, tex = _no_runs(layout, paper, conf)
