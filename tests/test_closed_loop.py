@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 import types
 from dataclasses import replace
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -17,8 +18,8 @@ from selfd.evaluate.closed_loop import (ClosedLoopConfig, EpisodeResult, ExpertP
                                         collisions_per_10km, planner_policy, run_episode,
                                         score_trace, summarize)
 from selfd.evaluate.controller import Controller, ControllerConfig, fit_circle, pursuit_steer, target_speed
-from selfd.evaluate.suites import (NOCRASH_REGULAR, load_town, make_routes, route_length, run_suite,
-                                   suite_samples)
+from selfd.evaluate.suites import (NOCRASH_REGULAR, load_town, make_routes, pick_records, route_length,
+                                   run_suite, suite_samples)
 from selfd.world.appearance import Appearance, get_palette
 from selfd.world.camera import Camera
 from selfd.world.routes import LaneGraph
@@ -231,19 +232,33 @@ def test_suite_samples_keep_the_unseen_weather_out_of_labelled_data():
 def test_run_suite_rows_and_artefacts(tmp_path):
     suite = replace(NOCRASH_REGULAR, n_routes=2, route_length=(60.0, 140.0))
     out = run_suite(straight(5.0), suite, "town2", image_size=(64, 36), weathers=("day_clear", "dusk_rain"),
-                    cfg=replace(FAST, policy_hz=5.0), artefacts_dir=tmp_path, record=2)
+                    cfg=replace(FAST, policy_hz=5.0), artefacts_dir=tmp_path, record=1)
     assert out["episodes"] == 4 and len(out["rows"]) == 4 and set(out["by_weather"]) == {"day_clear", "dusk_rain"}
     assert {"sr", "rc", "coll_per_10km"} <= set(out) and 0 <= out["rc"] <= 100
     assert out["by_weather"]["dusk_rain"]["episodes"] == 2
     rows = {(row["route"], row["weather"]): row for row in out["rows"]}
     assert not rows[0, "day_clear"]["unseen_weather"] and rows[0, "dusk_rain"]["unseen_weather"]
-    recorded = [rows[0, "day_clear"], rows[1, "dusk_rain"]]  # route r in weather r (cycling)
-    assert rows[0, "dusk_rain"]["video"] is None and rows[1, "day_clear"]["topdown"] is None
-    for row in recorded:
+    # the first success and the first failure (episode order) are kept, nothing else
+    wins = [row for row in out["rows"] if row["success"]][:1]
+    losses = [row for row in out["rows"] if not row["success"]][:1]
+    assert len(out["records"]) == len(wins + losses) >= 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        Path(r[k]).name for r in out["records"] for k in ("video", "topdown"))
+    for row in wins + losses:
+        kind = "success" if row["success"] else "failure"
+        assert Path(row["video"]).name == f"{kind}_town2_r{row['route']:02d}_{row['weather']}.mp4"
         video = cv2.VideoCapture(row["video"])
         ok, frame = video.read()
         assert ok and frame.shape[1] >= 384 and int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == -(-row["steps"] // 2)
         assert cv2.imread(row["topdown"]) is not None
+    assert sum(row["video"] is not None for row in out["rows"]) == len(wins + losses)
+
+
+def test_pick_records_first_successes_and_failures():
+    results = [EpisodeResult(o, o == "success", 0.0, 1.0, 0.0, 0, 1.0)
+               for o in ("timeout", "success", "collision", "success", "stuck")]
+    assert pick_records(results, 1) == [0, 1] and pick_records(results, 2) == [0, 1, 2, 3]
+    assert pick_records(results[1:2], 1) == [0]  # no failure to show
 
 
 # ---- CARLA backend (no server) ----

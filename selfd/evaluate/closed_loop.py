@@ -12,6 +12,13 @@ timeout (route length / timeout_speed + timeout_slack), leaving the route by mor
 max_route_deviation, or (optional) standing still for max_stopped_s. Success = goal reached
 with no collision; route completion = % of the route's length covered; collisions per 10 km
 count collision events (contact onsets), not frames, over the distance driven.
+
+Lockstep batches: run_episodes advances many episodes (routes x weathers) together, one
+simulator step at a time, so the policy sees one batch of images per step (a planner's
+batched inference is several times its batch-1 rate). Each episode keeps its own world,
+traffic and noise streams, so its result does not depend on what it is batched with, up to
+the policy itself (a planner's convolutions round a sample's output differently in another
+batch size: ~1e-7 m).
 """
 from __future__ import annotations
 
@@ -35,6 +42,7 @@ from selfd.world.town import Town
 from selfd.world.traffic import DriverProfile, TrafficWorld, boxes_overlap
 
 Policy = Callable[[np.ndarray, float, int], np.ndarray]  # (image HxWx3 uint8, speed, command) -> (K, 2)
+# A policy may also have batch(images (B, H, W, 3), speeds (B,), commands (B,)) -> (B, K, 2)
 Observer = Callable[[np.ndarray, np.ndarray, float, int], None]  # (image, waypoints, speed, command)
 OUTCOMES = ("success", "collision", "timeout", "off_route", "stuck")
 ROUTE_STEP = 0.5  # metres between the monitor's route samples
@@ -211,27 +219,37 @@ class ExpertPolicy:
         return to_ego_frame(future, tuple(w.ego[:3]))
 
 
-def planner_policy(model, device: str = "auto") -> Policy:
-    """Wrap a selfd Planner (eval mode, no gradients) as a closed-loop policy."""
-    import torch
+class PlannerPolicy:
+    """A selfd Planner (eval mode, no gradients) as a closed-loop policy, batch-1 or batched."""
 
-    from selfd.train.ddp import resolve_device
+    def __init__(self, model, device: str = "auto"):
+        from selfd.train.ddp import resolve_device
 
-    dev = resolve_device(device)
-    model.to(dev).eval()
-    w, h = model.cfg.image_size
+        self.model, self.device = model, resolve_device(device)
+        model.to(self.device).eval()
+        self.size = tuple(model.cfg.image_size)
 
-    def policy(image: np.ndarray, speed: float, command: int) -> np.ndarray:
-        if image.shape != (h, w, 3):
+    def __call__(self, image: np.ndarray, speed: float, command: int) -> np.ndarray:
+        return self.batch(image[None], np.array([speed]), np.array([command]))[0]
+
+    def batch(self, images: np.ndarray, speeds: np.ndarray, commands: np.ndarray) -> np.ndarray:
+        import torch
+
+        w, h = self.size
+        if images.shape[1:] != (h, w, 3):
             raise ClosedLoopError(f"planner_policy: the model takes {w}x{h} images, the camera gives "
-                                  f"{image.shape[1]}x{image.shape[0]}; render at the model's image_size")
+                                  f"{images.shape[2]}x{images.shape[1]}; render at the model's image_size")
+        dev = self.device
         with torch.inference_mode():
-            x = torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1)))[None].to(dev)
-            out = model(x, torch.tensor([speed], dtype=torch.float32, device=dev),
-                        torch.tensor([command], dtype=torch.int64, device=dev))
-        return out["waypoints"][0].float().cpu().numpy()
+            x = torch.from_numpy(np.ascontiguousarray(images.transpose(0, 3, 1, 2))).to(dev)
+            out = self.model(x, torch.as_tensor(speeds, dtype=torch.float32, device=dev),
+                             torch.as_tensor(commands, dtype=torch.int64, device=dev))
+        return out["waypoints"].float().cpu().numpy()
 
-    return policy
+
+def planner_policy(model, device: str = "auto") -> PlannerPolicy:
+    """Wrap a selfd Planner as a closed-loop policy (with batch())."""
+    return PlannerPolicy(model, device)
 
 
 # ---- the runner ----
@@ -275,51 +293,125 @@ def painted_scene(town: Town, appearance: Appearance) -> tuple[Boxes, np.ndarray
     return static, _as_array(static)[static.kind != VEHICLE]
 
 
-def _ask(policy: Policy, image: np.ndarray, speed: float, command: int) -> np.ndarray:
-    waypoints = np.asarray(policy(image, speed, command), np.float64)
-    if waypoints.ndim != 2 or waypoints.shape[1] != 2:
-        raise ClosedLoopError(f"run_episode: the policy returned shape {waypoints.shape}, expected waypoints (K, 2)")
+def _ask(policy: Policy, images: list[np.ndarray], speeds: list[float], commands: list[int]) -> np.ndarray:
+    """One policy call for a batch of observations (a policy without batch() is called per item)."""
+    if hasattr(policy, "batch"):
+        waypoints = np.asarray(policy.batch(np.stack(images), np.array(speeds), np.array(commands)), np.float64)
+    else:
+        waypoints = np.stack([np.asarray(policy(*obs), np.float64) for obs in zip(images, speeds, commands)])
+    if waypoints.ndim != 3 or waypoints.shape[0] != len(images) or waypoints.shape[2] != 2:
+        raise ClosedLoopError(f"run_episode: the policy returned shape {waypoints.shape[1:]}, expected waypoints (K, 2)")
     return waypoints
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One episode to drive: `route` (directed edges of the town's lane graph, ending at the
+    goal) among n_traffic expert vehicles, seen through `camera` in `appearance`; `observer`
+    sees every policy call (e.g. suites.EpisodeVideo). `renderer` (default: a new one seeded
+    by `seed`) may be shared by episodes of one town and camera: it caches geometry only."""
+    town: Town
+    route: Sequence[int]
+    appearance: Appearance
+    camera: Camera
+    n_traffic: int = 0
+    seed: int = 0
+    observer: Observer | None = None
+    renderer: Renderer | None = None
+
+
+class _Drive:
+    """An episode in progress: its world, monitor, controller and trace."""
+
+    def __init__(self, ep: Episode, cfg: ClosedLoopConfig, policy: Policy):
+        self.ep, self.cfg = ep, cfg
+        self.renderer = ep.renderer or Renderer(ep.camera, ep.town.ground, seed=ep.seed)
+        if self.renderer.camera != ep.camera:
+            raise ClosedLoopError(f"run_episode: the renderer's camera {self.renderer.camera} is not {ep.camera}")
+        self.world = world = TrafficWorld(ep.town, cfg.traffic, np.random.default_rng([ep.seed, 0]), cfg.dt)
+        world.reset(ep.n_traffic, route=list(ep.route))
+        world.state[0, 3] = 0.0  # NoCrash starts the ego at rest
+        self.monitor = RouteMonitor(world.route_ahead(world.progress[1] + 1.0), cfg)
+        self.controller = Controller(replace(cfg.controller, control_dt=cfg.dt))
+        self.static, self.layout = painted_scene(ep.town, ep.appearance)
+        self.noise = np.random.default_rng([ep.seed, 1])
+        if hasattr(policy, "start_episode"):
+            policy.start_episode(world)
+        self.ego, self.contact, self.plan, self.pose = [world.ego], [False], None, None
+        self.policy_s = self.sim_s = 0.0
+
+    @property
+    def due(self) -> bool:
+        return (len(self.ego) - 1) % self.cfg.policy_every == 0
+
+    def observe(self) -> tuple[np.ndarray, float, int]:
+        t0, w = time.perf_counter(), self.world
+        self.pose = w.ego[:3]
+        image = self.renderer.render(tuple(self.pose), Boxes.concat([self.static, traffic_boxes(w)]),
+                                     self.ep.town.lights, self.ep.appearance, self.noise)
+        self.sim_s += time.perf_counter() - t0
+        return image, float(w.ego[3]), int(w.command)
+
+    def take(self, image: np.ndarray, waypoints: np.ndarray, speed: float, command: int) -> None:
+        if self.ep.observer is not None:
+            self.ep.observer(image, waypoints, speed, command)
+        self.plan = ego_to_world(waypoints, self.pose)  # kept in the world frame until the next call
+
+    def advance(self) -> bool:
+        """One simulator step; True once the episode has ended."""
+        t0, w = time.perf_counter(), self.world
+        pose, speed, command = w.ego[:3], float(w.ego[3]), int(w.command)
+        w.step(self.controller.step(to_ego_frame(self.plan, tuple(pose)), speed, command))
+        touch = contact_kind(w, self.layout)
+        self.monitor.update(w.time, w.ego[:2], float(w.ego[3]), touch)
+        self.ego.append(w.ego)
+        self.contact.append(touch is not None)
+        self.sim_s += time.perf_counter() - t0
+        return self.monitor.outcome is not None
+
+    def result(self) -> EpisodeResult:
+        return EpisodeResult(**self.monitor.scores(), steps=len(self.ego) - 1, policy_seconds=self.policy_s,
+                             sim_seconds=self.sim_s, ego=np.array(self.ego), contact=np.array(self.contact),
+                             route=self.monitor.route)
+
+
+def run_episodes(policy: Policy, episodes: Sequence[Episode], cfg: ClosedLoopConfig | None = None,
+                 batch: int | None = None, done: Callable[[int, EpisodeResult], None] | None = None
+                 ) -> list[EpisodeResult]:
+    """Drive every episode, up to `batch` at a time (default: all) in lockstep: each step, one
+    policy call for every episode that is due one. A finished episode's place goes to the next
+    waiting one. A policy with start_episode(world) (the expert) holds one world: batch 1.
+    `done(i, result)` is called as each ends. Results in the order of `episodes`; each is
+    deterministic given its seed."""
+    cfg = cfg or ClosedLoopConfig()
+    batch = 1 if hasattr(policy, "start_episode") else len(episodes) if batch is None else batch
+    if batch < 1:
+        raise ClosedLoopError(f"run_episodes: batch must be >= 1, got {batch}")
+    todo, active, results = list(range(len(episodes)))[::-1], {}, [None] * len(episodes)
+    while todo or active:
+        while todo and len(active) < batch:
+            i = todo.pop()
+            active[i] = _Drive(episodes[i], cfg, policy)
+        due = [d for d in active.values() if d.due]
+        if due:
+            obs = [d.observe() for d in due]
+            t0 = time.perf_counter()
+            waypoints = _ask(policy, *map(list, zip(*obs)))
+            share = (time.perf_counter() - t0) / len(due)
+            for d, (image, speed, command), wp in zip(due, obs, waypoints):
+                d.policy_s += share
+                d.take(image, wp, speed, command)
+        for i in [i for i, d in active.items() if d.advance()]:
+            results[i] = active.pop(i).result()
+            if done is not None:
+                done(i, results[i])
+    return results
 
 
 def run_episode(policy: Policy, town: Town, route: Sequence[int], appearance: Appearance, camera: Camera,
                 cfg: ClosedLoopConfig | None = None, *, n_traffic: int = 0, seed: int = 0,
                 renderer: Renderer | None = None, observer: Observer | None = None) -> EpisodeResult:
-    """Drive `policy` along `route` (directed edges of the town's lane graph, ending at the
-    goal) among n_traffic expert vehicles, seen through `camera` in `appearance`. A policy
-    may define start_episode(world), called once after the world is reset; `observer` sees
-    every policy call (e.g. suites.EpisodeVideo). Deterministic given the seed."""
-    cfg = cfg or ClosedLoopConfig()
-    world = TrafficWorld(town, cfg.traffic, np.random.default_rng([seed, 0]), cfg.dt)
-    world.reset(n_traffic, route=list(route))
-    world.state[0, 3] = 0.0  # NoCrash starts the ego at rest
-    monitor = RouteMonitor(world.route_ahead(world.progress[1] + 1.0), cfg)
-    controller = Controller(replace(cfg.controller, control_dt=cfg.dt))
-    renderer = renderer or Renderer(camera, town.ground, seed=seed)
-    if renderer.camera != camera:
-        raise ClosedLoopError(f"run_episode: the renderer's camera {renderer.camera} is not {camera}")
-    static, layout = painted_scene(town, appearance)
-    noise = np.random.default_rng([seed, 1])
-    if hasattr(policy, "start_episode"):
-        policy.start_episode(world)
-    ego, contact, plan, start, spent = [world.ego], [False], None, time.perf_counter(), [0.0, 0.0]
-    while monitor.outcome is None:
-        pose, speed, command = world.ego[:3], float(world.ego[3]), int(world.command)
-        if (len(ego) - 1) % cfg.policy_every == 0:
-            image = renderer.render(tuple(pose), Boxes.concat([static, traffic_boxes(world)]), town.lights,
-                                    appearance, noise)
-            t0 = time.perf_counter()
-            waypoints = _ask(policy, image, speed, command)
-            t1 = time.perf_counter()
-            if observer is not None:
-                observer(image, waypoints, speed, command)
-            spent[0], spent[1] = spent[0] + t1 - t0, spent[1] + time.perf_counter() - t1
-            plan = ego_to_world(waypoints, pose)  # kept in the world frame until the next call
-        world.step(controller.step(to_ego_frame(plan, tuple(pose)), speed, command))
-        touch = contact_kind(world, layout)
-        monitor.update(world.time, world.ego[:2], float(world.ego[3]), touch)
-        ego.append(world.ego)
-        contact.append(touch is not None)
-    return EpisodeResult(**monitor.scores(), steps=len(ego) - 1, policy_seconds=spent[0],
-                         sim_seconds=time.perf_counter() - start - sum(spent), ego=np.array(ego),
-                         contact=np.array(contact), route=monitor.route)
+    """Drive `policy` along `route` (one Episode, see run_episodes). A policy may define
+    start_episode(world), called once after the world is reset. Deterministic given the seed."""
+    return run_episodes(policy, [Episode(town, route, appearance, camera, n_traffic, seed, observer, renderer)],
+                        cfg)[0]

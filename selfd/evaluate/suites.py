@@ -19,6 +19,8 @@ training data (suite_samples) must be rendered by the same one.
 """
 from __future__ import annotations
 
+import tempfile
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import lru_cache
 from itertools import count
@@ -30,11 +32,12 @@ from tqdm import tqdm
 
 from selfd.data.schema import COMMANDS, DT, FORWARD, K, Sample
 from selfd.errors import SelfdError
-from selfd.evaluate.closed_loop import (ClosedLoopConfig, EpisodeResult, Policy, painted_scene, run_episode,
-                                        summarize)
+from selfd.evaluate.closed_loop import (ClosedLoopConfig, Episode, EpisodeResult, Policy, painted_scene,
+                                        run_episodes, summarize)
 from selfd.world.appearance import Appearance, get_palette
 from selfd.world.camera import Camera
 from selfd.world.generate import SIM_DT, WARMUP_S, future_agents, moving_boxes, stable_seed, waypoints
+from selfd.world.recovery import RecoveryNoise, simulate_recovery
 from selfd.world.render import Renderer
 from selfd.world.routes import LaneGraph, Path as RoutePath
 from selfd.world.scene import Boxes
@@ -156,11 +159,15 @@ def make_routes(suite: Suite, town: str, tries: int = 2000) -> list[list[int]]:
 
 def run_suite(policy: Policy, suite: Suite, town: str = "town2", image_size: tuple[int, int] = (384, 160),
               weathers: tuple[str, ...] | None = None, cfg: ClosedLoopConfig | None = None,
-              artefacts_dir: str | Path | None = None, record: int = 3, seed: int = 0) -> dict:
-    """Every (route, weather) episode of a suite town: {"sr", "rc", "coll_per_10km", "km",
-    "episodes", outcome counts, "by_weather": {weather: the same}, "rows": one dict per episode}.
-    With artefacts_dir, routes 0..record-1, each in the weather of its index (cycling), get an
-    mp4 and a top-down PNG; their rows carry the paths ("video", "topdown")."""
+              artefacts_dir: str | Path | None = None, record: int = 1, seed: int = 0,
+              batch: int | None = None) -> dict:
+    """Every (route, weather) episode of a suite town, `batch` at a time in lockstep (default:
+    all; closed_loop.run_episodes): {"sr", "rc", "coll_per_10km", "km", "episodes", outcome
+    counts, "by_weather": {weather: the same}, "rows": one dict per episode, "records"}. With
+    artefacts_dir, the first `record` successful and the first `record` failed episodes (route,
+    then weather order) get an mp4 and a top-down PNG there; their rows carry the file paths
+    ("video", "topdown") and "records" lists them ({"kind": success | failure, "route",
+    "weather", "outcome", "video", "topdown"})."""
     cfg = cfg or ClosedLoopConfig()
     st = suite.town(town)
     chosen = [suite.weather(w) for w in weathers] if weathers else list(suite.weathers)
@@ -168,34 +175,80 @@ def run_suite(policy: Policy, suite: Suite, town: str = "town2", image_size: tup
     camera = suite.camera(*image_size)
     renderer = Renderer(camera, tw.ground, seed=seed)
     jobs = [(r, route, w) for r, route in enumerate(make_routes(suite, town)) for w in chosen]
-    results, rows = [], []
-    for r, route, w in tqdm(jobs, desc=f"closed loop {suite.name}/{town}", disable=None):
-        name = f"{town}_r{r:02d}_{w.name}"
-        recorded = artefacts_dir is not None and r < record and w == chosen[r % len(chosen)]
-        video = EpisodeVideo(Path(artefacts_dir) / f"{name}.mp4", camera, cfg.policy_hz) if recorded else None
-        res = run_episode(policy, tw, route, w.appearance(st.palette), camera, cfg, n_traffic=st.n_traffic,
-                          seed=stable_seed(seed, town, r, w.name) % 2**32, renderer=renderer, observer=video)
-        if video is not None:
-            res.video = video.close()
-            res.topdown = plot_topdown(res, tw, Path(artefacts_dir) / f"{name}_topdown.png", name)
-        results.append(res)
-        rows.append(dict(town=town, route=r, weather=w.name, unseen_weather=not w.train, **res.row()))
+    with _scratch(artefacts_dir if record > 0 else None) as tmp:
+        logs = [FrameLog(tmp / f"{i}.avi", camera, cfg.policy_hz) if tmp else None for i in range(len(jobs))]
+        episodes = [Episode(tw, route, w.appearance(st.palette), camera, st.n_traffic,
+                            stable_seed(seed, town, r, w.name) % 2**32, log, renderer)
+                    for (r, route, w), log in zip(jobs, logs)]
+        bar = tqdm(total=len(jobs), desc=f"closed loop {suite.name}/{town}", unit="episode", disable=None)
+        results = run_episodes(policy, episodes, cfg, batch, done=lambda i, res: bar.update())
+        bar.close()
+        for log in logs if tmp else []:
+            log.writer.release()
+        records = {i: _keep(logs[i], results[i], town, jobs[i][0], jobs[i][2], tw, Path(artefacts_dir))
+                   for i in (pick_records(results, record) if tmp else [])}
+    rows = [dict(town=town, route=r, weather=w.name, unseen_weather=not w.train, **res.row())
+            | {k: records[i][k] for k in ("video", "topdown") if i in records}
+            for i, ((r, _, w), res) in enumerate(zip(jobs, results))]
     out = summarize(results)
     out["by_weather"] = {w.name: summarize([res for (_, _, ww), res in zip(jobs, results) if ww == w])
                          for w in chosen}
-    return out | {"rows": rows}
+    return out | {"rows": rows, "records": list(records.values())}
+
+
+@contextmanager
+def _scratch(artefacts_dir: str | Path | None) -> Iterator[Path | None]:
+    """A temporary directory inside artefacts_dir (None without one)."""
+    if artefacts_dir is None:
+        yield None
+        return
+    Path(artefacts_dir).mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=artefacts_dir) as tmp:
+        yield Path(tmp)
+
+
+def _keep(log: "FrameLog", res: EpisodeResult, town_name: str, route: int, weather: SuiteWeather, town: Town,
+          out: Path) -> dict:
+    """Write one episode's mp4 and top-down PNG into `out`; its record."""
+    kind = "success" if res.success else "failure"
+    name = f"{kind}_{town_name}_r{route:02d}_{weather.name}"
+    return dict(kind=kind, route=route, weather=weather.name, outcome=res.outcome,
+                route_completion=res.route_completion, video=log.export(out / f"{name}.mp4"),
+                topdown=plot_topdown(res, town, out / f"{name}_topdown.png", f"{town_name} r{route:02d} {weather.name}"))
+
+
+def pick_records(results: list[EpisodeResult], n: int) -> list[int]:
+    """Indices of the first n successful and the first n failed episodes, in episode order."""
+    wins = [i for i, r in enumerate(results) if r.success][:n]
+    losses = [i for i, r in enumerate(results) if not r.success][:n]
+    return sorted(wins + losses)
+
+
+GOLDEN = 0.6180339887498949
+
+
+def recovery_scene(scene: int, share: float) -> bool:
+    """Whether a scene is recovery data: a golden-ratio sequence puts any run of n scenes at
+    n x share recovery scenes to within one, and a larger share keeps a smaller one's."""
+    return (scene * GOLDEN) % 1.0 < share
 
 
 def suite_samples(suite: Suite, town: str, samples: int, image_size: tuple[int, int], labelled: bool = True,
                   split: str = "train", weathers: tuple[str, ...] | None = None, seed: int = 0,
-                  scene_seconds: float = 20.0, sample_hz: float = 2.0) -> Iterator[Sample]:
+                  scene_seconds: float = 20.0, sample_hz: float = 2.0, recovery: float = 0.0,
+                  noise: RecoveryNoise = RecoveryNoise()) -> Iterator[Sample]:
     """Expert driving in a suite town as Samples (Table 5's training and open-loop data), seen
     by the suite's camera: scenes of scene_seconds on random routes in the town's regular
     traffic, key frames at sample_hz, one weather per scene cycling over `weathers` (default:
     the train weathers if labelled, all four if not). Every other scene starts with the expert
     at rest and is sampled from then on: NoCrash episodes start at rest, and a planner that
-    never saw the car pull away from a standstill keeps it standing. Scenes are seeded by (town, split, seed):
-    give the labelled and the unlabelled portion of a town different splits."""
+    never saw the car pull away from a standstill keeps it standing. A `recovery` share of the
+    scenes is recovery data (selfd/world/recovery.py): the expert's controls perturbed by
+    `noise`, each frame labelled with its clean plan from the perturbed state (unlabelled
+    splits: the same frames, no labels). Scenes are seeded by (town, split, seed): give the
+    labelled and the unlabelled portion of a town different splits."""
+    if not 0.0 <= recovery <= 1.0:
+        raise SuiteError(f"suite_samples: recovery is a share of scenes in [0, 1], got {recovery}")
     st = suite.town(town)
     tw, _ = load_town(st.config)
     renderer = Renderer(suite.camera(*image_size), tw.ground, seed=seed)
@@ -207,18 +260,24 @@ def suite_samples(suite: Suite, town: str, samples: int, image_size: tuple[int, 
         rng = np.random.default_rng(stable_seed(suite.name, town, split, scene, seed))
         profile = DriverProfile(cruise=float(rng.uniform(7.0, 10.0)))
         at_rest = scene % 2 == 1
-        ep = simulate(tw, profile, WARMUP_S + scene_seconds + K * DT + SIM_DT, st.n_traffic, rng, SIM_DT,
-                      start_at_rest=at_rest)
+        steps = [(0 if at_rest else first) + j * stride for j in range(int(scene_seconds * sample_hz))]
+        duration = WARMUP_S + scene_seconds + K * DT + SIM_DT
+        if recovery_scene(scene, recovery):
+            noise_rng = np.random.default_rng(stable_seed(suite.name, town, split, scene, seed, "recovery"))
+            ep, plans = simulate_recovery(tw, profile, duration, st.n_traffic, rng, noise_rng, SIM_DT, at_rest,
+                                          noise, steps if labelled else ())
+        else:
+            ep, plans = simulate(tw, profile, duration, st.n_traffic, rng, SIM_DT, start_at_rest=at_rest), None
         w = chosen[scene % len(chosen)]
         app = w.appearance(st.palette)
         static, _ = painted_scene(tw, app)
         meta = dict(dataset=f"{suite.name}_{town}", split=split, scene=f"{suite.name}-{town}-{split}-{scene:05d}",
                     city=st.palette, time_of_day=w.time_of_day, weather=w.weather, labelled=labelled)
-        for j in range(int(scene_seconds * sample_hz)):
-            k = (0 if at_rest else first) + j * stride
+        for j, k in enumerate(steps):
             boxes = Boxes.concat([static, moving_boxes(ep, k)])
             image = renderer.render(tuple(ep.ego[k, :3]), boxes, tw.lights, app, rng)
-            yield Sample(image, float(ep.ego[k, 3]), int(ep.command[k]), waypoints(ep, k) if labelled else None,
+            label = (plans[k] if plans is not None else waypoints(ep, k)) if labelled else None
+            yield Sample(image, float(ep.ego[k, 3]), int(ep.command[k]), label,
                          dict(meta, frame=j, timestamp=float(ep.t[k])), future_agents(ep, k, tw.parked))
             emitted += 1
             if emitted == samples:
@@ -256,6 +315,37 @@ class EpisodeVideo:
     def close(self) -> str:
         self.writer.release()
         return str(self.path)
+
+
+class FrameLog:
+    """run_episode observer that keeps an episode cheaply (the camera frames as a native-size
+    MJPG file, the plans in memory) until export() writes it as an EpisodeVideo, so every
+    episode of a lockstep batch can be kept until its outcome is known."""
+
+    def __init__(self, path: str | Path, camera: Camera, fps: float):
+        import cv2
+
+        self.cv2, self.path, self.camera, self.fps, self.calls = cv2, Path(path), camera, fps, []
+        self.writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"MJPG"), fps,
+                                      (camera.width, camera.height))
+        if not self.writer.isOpened():
+            raise SelfdError(f"{self.path}: OpenCV cannot write MJPG video here")
+
+    def __call__(self, image: np.ndarray, waypoints: np.ndarray, speed: float, command: int) -> None:
+        self.writer.write(np.ascontiguousarray(image[..., ::-1]))
+        self.calls.append((np.asarray(waypoints).copy(), speed, command))
+
+    def export(self, path: str | Path) -> str:
+        """The episode as an EpisodeVideo mp4 at `path`."""
+        self.writer.release()
+        video, frames = EpisodeVideo(path, self.camera, self.fps), self.cv2.VideoCapture(str(self.path))
+        for waypoints, speed, command in self.calls:
+            ok, frame = frames.read()
+            if not ok:
+                raise SelfdError(f"{self.path}: {len(self.calls)} frames written, fewer read back")
+            video(frame[..., ::-1], waypoints, speed, command)
+        frames.release()
+        return video.close()
 
 
 def plot_topdown(result: EpisodeResult, town: Town, path: str | Path, title: str = "") -> str:
