@@ -3,17 +3,39 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from selfd.errors import SelfdError
 from selfd.report.aggregate import runs_to_long, summarize
 from selfd.report.layouts import BY_NAME, DATASET_LABELS, METRIC_LABELS
+from selfd.report.paper import load_paper
+
+_DODGE = 0.025  # log10 units between the lines' points at one hours value: error bars side by side
 
 
-def plot_hours_curve(runs: pd.DataFrame, path: str | Path, metrics=("ade", "fde"),
-                     subset: str = "all") -> Path:
-    """One panel per metric, one line per target; error bars: std over seeds. Runs carry an
-    `hours` tag (those without one are left out). Returns the PNG's path."""
+def paper_hours() -> tuple[float, float]:
+    """The hours range of the paper's Fig. 7 (paper_tables.yaml)."""
+    low, high = load_paper()[BY_NAME["hours"].paper_key]["hours"]
+    return float(low), float(high)
+
+
+def hours_axis(ax, hours: list[float], paper: tuple[float, float]) -> None:
+    """Log x axis: ticks at the hours run only, the paper's range shaded, both in view."""
+    from matplotlib.ticker import FixedLocator, NullLocator
+    ax.set_xscale("log")
+    ax.axvspan(*paper, color="0.85", alpha=0.5, lw=0, zorder=0, label=f"paper's range ({paper[0]:g}-{paper[1]:g} h)")
+    ax.set_xlim(min(min(hours), paper[0]) / 1.4, max(max(hours), paper[1]) * 1.4)
+    ax.xaxis.set_major_locator(FixedLocator(hours))
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.set_xticklabels([f"{h:g}" for h in hours])
+    ax.set_xlabel("hours of pseudo-labeled web video (log scale)")
+
+
+def hours_figure(runs: pd.DataFrame, metrics=("ade", "fde"), subset: str = "all",
+                 paper: tuple[float, float] | None = None):
+    """The figure: one panel per metric, one line per target, error bars the std over seeds;
+    one legend, below the panels (never over the data)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -21,20 +43,36 @@ def plot_hours_curve(runs: pd.DataFrame, path: str | Path, metrics=("ade", "fde"
     stats = summarize(runs_to_long(runs, BY_NAME["hours"]))
     stats = stats[(stats["subset"] == subset) & stats["metric"].isin(metrics)]
     if stats.empty:
-        raise SelfdError(f"{path}: no runs with an hours tag and {'/'.join(metrics)} metrics to plot")
-    fig, axes = plt.subplots(1, len(metrics), figsize=(4.5 * len(metrics), 3.4), squeeze=False)
+        raise SelfdError(f"no runs with an hours tag and {'/'.join(metrics)} metrics to plot")
+    hours = sorted(float(h) for h in stats["row"].unique())
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.5 * len(metrics), 3.6), squeeze=False)
     for ax, metric in zip(axes[0], metrics):
-        lines = stats[stats["metric"] == metric].groupby(["target", "profile", "data"])
-        for (target, profile, data), curve in lines:
+        lines = list(stats[stats["metric"] == metric].groupby(["target", "profile", "data"]))
+        for i, ((target, profile, data), curve) in enumerate(lines):
             curve = curve.sort_values("row")
-            ax.errorbar(curve["row"], curve["mean"], yerr=curve["std"].fillna(0.0), marker="o",
-                        capsize=3, label=f"{DATASET_LABELS.get(target, target)} ({profile}, {data})")
-        ax.set_xlabel("hours of pseudo-labeled web video")
+            x = curve["row"].to_numpy(float) * 10 ** (_DODGE * (i - (len(lines) - 1) / 2))
+            ax.errorbar(x, curve["mean"], yerr=curve["std"].fillna(0.0), marker="o", ms=4, capsize=3,
+                        label=f"{DATASET_LABELS.get(target, target)} ({profile}, {data})")
+        hours_axis(ax, hours, paper or paper_hours())
         ax.set_ylabel(f"{METRIC_LABELS.get(metric, metric)} (m)")
-        ax.grid(alpha=0.3)
-        if len(lines):
-            ax.legend(fontsize=8)
-    fig.tight_layout()
+        ax.grid(alpha=0.3, which="major")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    last = sorted(range(len(labels)), key=lambda i: labels[i].startswith("paper's range"))  # the lines, then the range
+    handles, labels = [handles[i] for i in last], [labels[i] for i in last]
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 4), fontsize=8, frameon=False)
+    rows = int(np.ceil(len(labels) / 4))
+    fig.tight_layout(rect=(0, 0.04 + 0.07 * rows, 1, 1))
+    return fig
+
+
+def plot_hours_curve(runs: pd.DataFrame, path: str | Path, metrics=("ade", "fde"), subset: str = "all",
+                     paper: tuple[float, float] | None = None) -> Path:
+    """hours_figure as a PNG at `path` (runs without an hours tag are left out); returns the path."""
+    import matplotlib.pyplot as plt
+    try:
+        fig = hours_figure(runs, metrics, subset, paper)
+    except SelfdError as e:
+        raise SelfdError(f"{path}: {e}") from None
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
