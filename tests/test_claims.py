@@ -165,10 +165,10 @@ def test_image_gate_gates_the_tables_verdicts():
     assert claim.status == HOLDS and not claim.reason
     gate, claim = _gated(0.9)                       # only 10 % better than blind: the gate fails
     assert gate.status == FAILS
-    assert claim.status == UNRESOLVED and claim.reason.startswith("image gate fails: nS-Boston ADE")
+    assert claim.status == UNRESOLVED and claim.reason.startswith('gate "Image gate" fails: nS-Boston ADE')
     gate, claim = _gated(None)                      # no blind row
     assert gate.status == NOT_RUN and "blind" in gate.evidence
-    assert claim.status == UNRESOLVED and claim.reason.startswith("image gate not run")
+    assert claim.status == UNRESOLVED and claim.reason.startswith('gate "Image gate" not run')
 
 
 def test_image_gate_margin_is_resolved_on_the_ratio():

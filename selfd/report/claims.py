@@ -184,7 +184,7 @@ def judge(claims: list[Claim], data: TableData) -> list[Verdict]:
     if not gates or data.long is None:
         return verdicts
     word = {FAILS: "fails", UNRESOLVED: "unresolved", NOT_RUN: "not run"}
-    reason = "; ".join(f"image gate {word[v.status]}: {v.evidence}" for _, v in gates)
+    reason = "; ".join(f"gate \"{c.text.split(':')[0]}\" {word[v.status]}: {v.evidence}" for c, v in gates)
     return [v if c.gate or v.status == NOT_RUN else replace(v, status=UNRESOLVED, reason=reason)
             for c, v in zip(claims, verdicts)]
 
