@@ -62,6 +62,9 @@ def prepare_node(cfg: dict, dataset: str, split: str) -> Node:
     samples = (profile.get("samples") or {}).get(split)
     config = {"split": split, "size": list(profile["image_size"]), "scale": profile["scale"],
               "samples": samples, "seed": cfg["data"]["seed"], "encoding": cfg["data"]["encoding"]} | options
+    clip = profile.get("web_clip_seconds")  # only when set: other profiles' keys stay as they were
+    if clip is not None and config.get("source") == "web":
+        config["clip_seconds"] = clip
     return Node("prepare", config, label=f"prepare {dataset}/{split}")
 
 

@@ -41,6 +41,9 @@ class SplitSpec:
     samples: int = 1000
     image_size: tuple[int, int] = (200, 112)  # W, H
     seed: int = 0
+    # every scene this long; None: drawn from the preset's scene_seconds (the smoke profile's
+    # short web clips, selfd/world/webvideo.py). The other draws are the same either way.
+    scene_seconds: float | None = None
 
     def check(self) -> Preset:
         preset = get_preset(self.preset)
@@ -60,7 +63,8 @@ class SplitSpec:
     @property
     def frames_per_scene(self) -> int:
         p = get_preset(self.preset)
-        return len(frame_steps(p, seconds=p.scene_seconds[0], stride=self.stride))
+        seconds = p.scene_seconds[0] if self.scene_seconds is None else self.scene_seconds
+        return len(frame_steps(p, seconds=seconds, stride=self.stride))
 
     @property
     def scenes(self) -> int:
@@ -134,7 +138,8 @@ def draw_look(spec: SplitSpec, scene: int) -> SceneLook:
     """A scene's length, conditions, city palette and camera rig (deterministic)."""
     preset = get_preset(spec.preset)
     rng = np.random.default_rng(stable_seed(spec.preset, spec.split, "look", scene, spec.seed))
-    seconds = draw(rng, preset.scene_seconds)
+    seconds = draw(rng, preset.scene_seconds)  # drawn even when set: the later draws stay the same
+    seconds = seconds if spec.scene_seconds is None else float(spec.scene_seconds)
     time, weather = scene_conditions(spec, scene)
     app = random_appearance(rng, {time: 1.0}, {weather: 1.0}, get_palette(preset.city, rng))
     camera = preset.rig.sample(rng, *spec.image_size)

@@ -7,7 +7,9 @@ the same for every `hours` (its draws depend only on i and the seed), and clips 
 the driving reaches hours x seconds_per_hour, so a larger `hours` is a superset of a smaller
 one. Beside each video a `<name>.truth.npz` keeps the expert's trajectory (for measuring visual
 odometry, never for training). `seconds_per_hour` scales how much driving one nominal hour
-stands for (3600 = real time; the laptop profile renders less and says so).
+stands for (3600 = real time; the laptop profile renders less and says so). `clip_seconds`
+makes every clip that long instead (the smoke profile's few-second clips); a clip's other draws
+(town, conditions, rig) do not depend on it.
 """
 from __future__ import annotations
 
@@ -38,16 +40,24 @@ class WebSpec:
     video_fps: float = 10.0
     image_size: tuple[int, int] = (200, 112)
     seed: int = 0
+    clip_seconds: float | None = None  # every clip this long; None: the preset's 20-30 s
 
     @property
     def split(self) -> SplitSpec:
-        return SplitSpec("web", "train", 1, self.image_size, self.seed)
+        return SplitSpec("web", "train", 1, self.image_size, self.seed, self.clip_seconds)
+
+    @property
+    def record(self) -> dict:
+        """The spec as videos.json keeps it (no clip_seconds when unset: older folders still match)."""
+        spec = json.loads(json.dumps(asdict(self)))
+        return {k: v for k, v in spec.items() if k != "clip_seconds" or v is not None}
 
     @cached_property
     def looks(self) -> list[SceneLook]:
         """Every clip's draws, in order, until the driving reaches hours x seconds_per_hour."""
-        if not (self.hours > 0 and self.seconds_per_hour > 0 and self.video_fps > 0):
-            raise SelfdError(f"web video: hours, seconds_per_hour and video_fps must be > 0: {self}")
+        if not (self.hours > 0 and self.seconds_per_hour > 0 and self.video_fps > 0
+                and (self.clip_seconds is None or self.clip_seconds > 0)):
+            raise SelfdError(f"web video: hours, seconds_per_hour, video_fps and clip_seconds must be > 0: {self}")
         looks, total = [], 0.0
         while total < self.hours * self.seconds_per_hour - 1e-6:
             looks.append(draw_look(self.split, len(looks)))
@@ -106,7 +116,7 @@ def write_web_videos(folder: str | Path, spec: WebSpec, workers: int = 1) -> Pat
     """Render the web videos into `folder` (atomically); a complete folder is reused as is."""
     folder = Path(folder)
     if (folder / DONE).exists():
-        if json.loads((folder / DONE).read_text()).get("spec") == json.loads(json.dumps(asdict(spec))):
+        if json.loads((folder / DONE).read_text()).get("spec") == spec.record:
             return folder
         raise SelfdError(f"{folder}: holds web videos of another spec; choose another folder")
     tmp = folder.with_name(f"{folder.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}")
@@ -116,7 +126,7 @@ def write_web_videos(folder: str | Path, spec: WebSpec, workers: int = 1) -> Pat
         with get_context("fork").Pool(max(1, workers)) as pool:
             names = list(tqdm(pool.imap(_write_scene, jobs), total=len(jobs), desc="web videos",
                               unit="video", disable=None))
-        (tmp / DONE).write_text(json.dumps({"spec": asdict(spec), "videos": names}, indent=1))
+        (tmp / DONE).write_text(json.dumps({"spec": spec.record, "videos": names}, indent=1))
         tmp.rename(folder)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
