@@ -13,6 +13,7 @@ checkpoint_every_steps: null  # last.pt after the (one) epoch only: checkpoints 
 amp: false
 web_hours: 1.0               # nominal hours of web video ...
 web_seconds_per_hour: 10.0   # ... each rendered as this many seconds of driving
+web_clip_seconds: 5.0        # every web clip 5 s (1 h: 2 clips, 20 frames); other profiles: the preset's 20-30 s
 hours: [0.5, 1.0, 1.5]       # Fig. 7's x axis
 closed_loop:                 # Table 5: one route (252 m), one weather, cut to 50 steps (5 s) at most
   samples: {train: 16, unlabelled: 16, val: 8}   # per town
