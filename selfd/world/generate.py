@@ -258,6 +258,8 @@ def iter_samples(spec: SplitSpec, workers: int = 1) -> Iterator[Sample]:
                 emitted += 1
                 bar.update()
                 yield s
+        pool.close()  # let the workers exit on their own: Pool.__exit__'s terminate() once hung
+        pool.join()   # 15 min on a worker blocked on the task queue's lock (laptop Table 7)
     bar.close()
 
 
@@ -273,4 +275,9 @@ class _Serial:
     @staticmethod
     def imap(fn, jobs):
         return map(fn, jobs)
+
+    def close(self) -> None:
+        pass
+
+    join = close
 

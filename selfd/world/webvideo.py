@@ -126,6 +126,8 @@ def write_web_videos(folder: str | Path, spec: WebSpec, workers: int = 1) -> Pat
         with get_context("fork").Pool(max(1, workers)) as pool:
             names = list(tqdm(pool.imap(_write_scene, jobs), total=len(jobs), desc="web videos",
                               unit="video", disable=None))
+            pool.close()  # workers exit on their own (see selfd/world/generate.py iter_samples)
+            pool.join()
         (tmp / DONE).write_text(json.dumps({"spec": spec.record, "videos": names}, indent=1))
         tmp.rename(folder)
     except BaseException:
