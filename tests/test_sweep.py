@@ -71,7 +71,7 @@ def test_architecture_end_to_end_then_rerun_computes_nothing(tmp_path, monkeypat
             assert run.data.metrics[key] >= 0
         tags = run.data.tags
         assert (tags["table"], tags["profile"], tags["data"], tags["seed"]) == ("architecture", "smoke", "synthetic", "0")
-        assert ("stage.train" in tags or "stage.blind" in tags) and run.data.params["model.backbone"] == "resnet18"
+        assert ("stage.train" in tags or "stage.blind" in tags) and run.data.params["model.backbone"] == "resnet18_w16"
 
     before = len(cache.events())
     again = sweep(overrides)

@@ -2,7 +2,7 @@
 # mean nothing (a few samples, one epoch, tiny frames).
 name: smoke
 image_size: [48, 32]         # W x H of stored frames and of the planner input (>= 32 each)
-backbone: resnet18
+backbone: resnet18_w16         # the laptop profile's narrow ResNet-18: 44 evaluations and 10 trainings of Table 2 in seconds
 scale: 0.001                 # share of the paper's split sizes (unused: samples is set)
 samples: {train: 16, val: 8}  # exact sample counts per split
 epochs: 1
