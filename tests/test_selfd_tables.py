@@ -14,12 +14,20 @@ from selfd.stages import Cache
 from selfd.sweep.cells import expand
 
 TABLES = ("pseudo_labeling", "harsh", "iterations", "hours", "initial_dataset")
+# Tables 4/8 run the same recipe from each of three labelled sources: one source (Waymo, the rig
+# least like nS-Boston's) covers it; the other two would add 34 of the module's 139 stages.
+ROWS = {"initial_dataset": ("waymo/bev_planner", "waymo/pretrained", "waymo/finetuned")}
+
+
+def rows_run(table: str) -> list[str]:
+    return list(ROWS.get(table) or load_table_conf(table)["rows"])
 
 
 @pytest.fixture(scope="module")
 def smoke_sweeps(module_sweeps):
     """Every table swept once into one cache and database: {table: SweepResult}, the root."""
-    results, root = module_sweeps("selfd_tables", [[f"+table={t}", *SMOKE] for t in TABLES])
+    sweeps = [[f"+table={t}", *SMOKE, *([f"rows=[{','.join(ROWS[t])}]"] if t in ROWS else [])] for t in TABLES]
+    results, root = module_sweeps("selfd_tables", sweeps)
     return dict(zip(TABLES, results)), root
 
 
@@ -58,7 +66,7 @@ def test_every_table_fills_every_column(smoke_sweeps):
         assert not result.failed, result.failed
         parents, children = runs(root, table)
         conf = load_table_conf(table)
-        assert len(children) == len(conf["rows"])
+        assert sorted(r.data.tags["row"] for r in children) == sorted(rows_run(table))
         for run in children:
             assert run.info.status == "FINISHED"
             for target, subset, metric in declared_columns(conf, BY_NAME[table]):
@@ -74,7 +82,7 @@ def test_tables_share_their_stages(smoke_sweeps):
     iterations = results["iterations"].counts
     assert iterations.computed == 3 + 2 * 3  # iteration 2: label, pre-train, fine-tune; 3 targets x 2 students
     cache = Cache(root / "cache")
-    assert count(cache, "computed", "label") == 4 + 1 + 2 + 3  # Table 2, iteration 2, hours, sources
+    assert count(cache, "computed", "label") == 4 + 1 + 2 + 1  # Table 2, iteration 2, hours, Waymo as source
 
 
 def test_label_stage_records_what_it_kept_and_draws_the_what_if_figure(smoke_sweeps):
