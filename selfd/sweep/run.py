@@ -7,18 +7,28 @@ is done, so a killed sweep keeps what finished. Workers only compute stages into
 """
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from tqdm import tqdm
+from tqdm.contrib.logging import logging_redirect_tqdm
 
 from selfd.stages import Cache, Node, StageContext
 from selfd.sweep.cell_log import CellLogger
 from selfd.sweep.cells import Cell
-from selfd.sweep.executors import OnDone, make_executor, schedule
+from selfd.sweep.executors import OnDone, describe, make_executor, schedule
 
+log = logging.getLogger(__name__)  # under the Hydra app: the console and outputs/.../sweep.log
+# A stage's rough cost in evaluates, for the bar's length and so its ETA: medians of
+# cache/stage_log.jsonl at the laptop profile (evaluate 9 s, prepare 35 s, train 580 s) and
+# #14's smoke timings (pre-train 52-78 s, FixMatch 129 s); label and the closed-loop stages are
+# guesses (a teacher's pass over the unlabelled frames; rendering and driving a suite).
+STAGE_COST = {"evaluate": 1.0, "prepare": 4.0, "train": 60.0, "label": 8.0, "blind": 0.1, "statistics": 0.1,
+              "suite_prepare": 8.0, "closed_loop": 20.0}
+BAR = "{desc} {percentage:3.0f}%|{bar}| {elapsed}<{remaining}{postfix}"
 
 @dataclass
 class Settings:
@@ -70,28 +80,97 @@ def ordered_nodes(cells: list[Cell]) -> list[Node]:
     return list(order.values())
 
 
+def stage_names(cells: list[Cell]) -> dict[str, str]:
+    """ref -> `[<table> · ]<row> · <role>` of the first cell that needs the node (the table
+    when there are several)."""
+    several = len({c.table for c in cells}) > 1
+    names: dict[str, str] = {}
+    for cell in cells:
+        for role, node in cell.plan.nodes.items():
+            names.setdefault(node.ref, f"{cell.table + ' · ' if several else ''}{cell.row} · {role}")
+    return names
+
+
+class Progress:
+    """run_nodes' bar. Its length is the summed STAGE_COST of the stages (a cache hit takes its
+    cost off, as it takes no time), so the ETA weighs a training as the ~60 evaluations it
+    costs; its text names what runs, e.g. `sweep pseudo_labeling: finetuned_vo · pretrain.1 (3/10)`.
+    Long stages draw their own bar below it (epochs and batches, pseudo-labels, rendering)."""
+
+    def __init__(self, nodes: list[Node], names: dict[str, str], desc: str):
+        self.cost = {n.ref: STAGE_COST.get(n.stage, 1.0) for n in nodes}
+        self.names, self.desc, self.stages, self.done = names, desc, len(nodes), 0
+        self.running: dict[str, str] = {}  # ref -> name, in the order they started
+        # smoothing=0: the rate is all the work done over all the time taken, not the last stage's
+        self.bar = tqdm(total=sum(self.cost.values()), desc=f"{desc}: (0/{self.stages})", bar_format=BAR,
+                        smoothing=0, dynamic_ncols=True)
+
+    def started(self, node: Node) -> None:
+        self.running[node.ref] = self.names.get(node.ref) or node.label or node.ref
+        self._describe()
+
+    def finished(self, node: Node, hit: bool, counts: StageCounts) -> None:
+        self.running.pop(node.ref, None)
+        self.done += 1
+        if hit:
+            self.bar.total = max(0.0, round(self.bar.total - self.cost[node.ref], 6))
+        else:
+            self.bar.update(self.cost[node.ref])
+        self.bar.set_postfix(hits=counts.hits, computed=counts.computed, failed=len(counts.failures), refresh=False)
+        self._describe()
+
+    def _describe(self) -> None:
+        now = list(self.running.values())
+        what = f" {now[0]}{f' (+{len(now) - 1} more)' if len(now) > 1 else ''}" if now else ""
+        self.bar.set_description_str(f"{self.desc}:{what} ({self.done + bool(now)}/{self.stages})")
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+class _Watched:
+    """An executor that tells the progress bar which node it starts."""
+
+    def __init__(self, executor, progress: Progress):
+        self.executor, self.progress = executor, progress
+        self.max_parallel, self.poll_s = executor.max_parallel, executor.poll_s
+
+    def submit(self, node: Node):
+        self.progress.started(node)
+        return self.executor.submit(node)
+
+    def close(self, abort: bool = False) -> None:
+        self.executor.close(abort=abort)
+
+
 def run_nodes(nodes: list[Node], settings: Settings, on_done: OnDone | None = None,
-              desc: str = "stages") -> StageCounts:
-    """Compute `nodes` (dependency order) on the configured executor, with one progress bar."""
+              desc: str = "stages", names: dict[str, str] | None = None) -> StageCounts:
+    """Compute `nodes` (dependency order) on the configured executor, with one progress bar;
+    names: ref -> what the bar calls the node (default: its label)."""
     cache = Cache(settings.cache_dir)
     counts = StageCounts(stages=len(nodes))
-    executor = make_executor(settings.executor, cache, settings.ctx)
-    with tqdm(total=len(nodes), desc=desc, unit="stage", dynamic_ncols=True) as bar:
-        def report(node: Node, hit: bool, error: Exception | None) -> None:
-            counts.hits += hit
-            counts.computed += not hit and error is None
-            if error is not None:
-                counts.failures.append((node, error))
-            bar.set_postfix(hits=counts.hits, computed=counts.computed, failed=len(counts.failures),
-                            refresh=False)
-            bar.update()
-            if on_done is not None:
-                on_done(node, hit, error)
+    progress = Progress(nodes, names or {}, desc)
+    executor = _Watched(make_executor(settings.executor, cache, settings.ctx), progress)
+
+    def report(node: Node, hit: bool, error: Exception | None) -> None:
+        counts.hits += hit
+        counts.computed += not hit and error is None
+        if error is not None:
+            counts.failures.append((node, error))
+        name = progress.running.get(node.ref) or (names or {}).get(node.ref) or node.label
+        log.log(logging.DEBUG if hit else logging.INFO, "%s %s (%s)%s", "FAILED" if error else "hit" if hit
+                else "computed", node.ref, name, f": {describe(error)}" if error else "")
+        progress.finished(node, hit, counts)
+        if on_done is not None:
+            on_done(node, hit, error)
+    with logging_redirect_tqdm():  # log lines above the bar, not through it
         try:
             schedule(nodes, cache, executor, report)
         except BaseException:  # Ctrl-C, a tracking error: stop the workers, do not wait for them
             executor.close(abort=True)
             raise
+        finally:
+            progress.close()
         executor.close()
     return counts
 
@@ -116,7 +195,8 @@ def run_sweep(cells: list[Cell], settings: Settings, tracker_factory: Callable |
         logger = CellLogger(pending, trackers, parents, Cache(settings.cache_dir))
         status = "FAILED"
         try:
-            result.counts = run_nodes(ordered_nodes(pending), settings, logger, desc=f"sweep {'+'.join(tables)}")
+            result.counts = run_nodes(ordered_nodes(pending), settings, logger, desc=f"sweep {'+'.join(tables)}",
+                                      names=stage_names(pending))
             status = "FAILED" if logger.failed else "FINISHED"
         except KeyboardInterrupt:
             status = "KILLED"
