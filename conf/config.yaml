@@ -60,7 +60,8 @@ closed_loop:                 # Table 5 (selfd/sweep/closed_loop_cells.py); overr
   test_town: town2           # the routes driven and the labelled split of open-loop ADE / FDE
   unlabelled: null           # towns whose unlabelled frames a SelfD row pseudo-labels (null: no SelfD)
   samples: ${profile.closed_loop.samples}    # per town and split: train | unlabelled | val
+  recovery: ${profile.closed_loop.recovery}  # share of recovery scenes (expert noise injection) in train | unlabelled
   routes: ${profile.closed_loop.routes}      # the test town's first n fixed routes ...
   weathers: ${profile.closed_loop.weathers}  # ... each in these weathers (null: all four)
-  record: ${profile.closed_loop.record}      # routes 0..n-1 get an mp4 and a top-down PNG
+  record: ${profile.closed_loop.record}      # the first n successes and n failures get an mp4 and a top-down PNG
   episode: ${profile.closed_loop.episode}    # ClosedLoopConfig fields (+profile.closed_loop.episode.<field>=...)

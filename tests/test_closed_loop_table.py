@@ -39,7 +39,7 @@ def test_rows_share_one_teacher_and_train_on_town1_only():
         assert nodes["teacher"] == teacher and nodes["label.1"].config["labeler"]["name"] == "whatif_uniform"
         assert nodes["evaluate.town2"].inputs["checkpoint"] == nodes["finetune.1"].ref
     towns = {row: cells[row].plan.nodes[f"suite.{t}.unlabelled"].config["towns"]
-             for row, t in (("selfd_town1", "town1"), ("selfd_town1_2", "town1+town2"))}
+             for row, t in (("selfd_town1", "town1"), ("selfd_town1_2", "town1_town2"))}
     assert towns == {"selfd_town1": ["town1"], "selfd_town1_2": ["town1", "town2"]}
     for cell in cells.values():
         nodes = cell.plan.nodes
@@ -59,7 +59,8 @@ def test_every_cell_has_its_numbers_and_artefacts(table_sweep):
     assert not result.failed and len(result.logged) == 4
     conf = load_table_conf("closed_loop")
     columns = declared_columns(conf, BY_NAME["closed_loop"])
-    assert {m for _, _, m in columns} == {"ade", "fde", "sr", "rc", "coll_per_10km"}
+    assert {m for _, _, m in columns} == {"ade", "fde", "sr", "rc", "coll_per_10km", "collision", "off_route",
+                                          "timeout", "stuck"}
     from mlflow.tracking import MlflowClient
     client = MlflowClient(f"sqlite:///{root / 'mlflow.db'}")
     children = runs(root, "closed_loop")[1]
@@ -68,10 +69,14 @@ def test_every_cell_has_its_numbers_and_artefacts(table_sweep):
         metrics = run.data.metrics
         assert run.info.status == "FINISHED"
         for target, subset, metric in columns:
-            assert metrics[f"{target}/{subset}/{metric}"] >= 0, (run.info.run_name, metric)
+            if subset != "dusk_rain":  # the smoke profile drives day_clear only
+                assert metrics[f"{target}/{subset}/{metric}"] >= 0, (run.info.run_name, metric)
         assert metrics["town2/day_clear/episodes"] == 1 and metrics["town2/all/n"] == 8
+        assert sum(metrics[f"town2/all/{o}"] for o in ("success", "collision", "timeout", "off_route", "stuck")) == 1
         names = {a.path for a in client.list_artifacts(run.info.run_id)}
-        assert {"town2_r00_day_clear.mp4", "town2_r00_day_clear_topdown.png"} <= names, names
+        kind = "success" if metrics["town2/all/success"] else "failure"  # the one episode is recorded
+        assert {"records.json", f"{kind}_town2_r00_day_clear.mp4", f"{kind}_town2_r00_day_clear_topdown.png",
+                "scenes.json"} <= names, names
 
     cache = Cache(root / "cache")
     cell = next(c for c in expand(TABLE) if c.row == "selfd_town1_2")
@@ -80,7 +85,12 @@ def test_every_cell_has_its_numbers_and_artefacts(table_sweep):
     video = cv2.VideoCapture(str(drive / episode["video"]))
     assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == episode["steps"]  # one frame per policy call
     assert (drive / episode["topdown"]).read_bytes()[:4] == b"\x89PNG"
-    union = open_store(cache.path(cell.plan.nodes["suite.town1+town2.unlabelled"].ref))
+    scenes = json.loads((drive / "scenes.json").read_text())  # per route: the claims' bootstrap unit
+    assert scenes["all"]["town2-r00"]["n"] == 1 and set(scenes) == {"all", "day_clear"}
+    train = open_store(cache.path(cell.plan.nodes["suite.town1.train"].ref))
+    assert cell.plan.nodes["suite.town1.train"].config["recovery"] == 0.5 and train.labelled.all()
+    assert "recovery" not in cell.plan.nodes["suite.town2.val"].config  # open-loop val stays clean
+    union = open_store(cache.path(cell.plan.nodes["suite.town1_town2.unlabelled"].ref))
     assert union.index["dataset"].value_counts().to_dict() == {"nocrash_regular_town1": 16,
                                                                "nocrash_regular_town2": 16}
     assert not union.labelled.any()
@@ -98,6 +108,15 @@ def test_rerun_computes_nothing_and_the_report_shows_the_table(table_sweep, tmp_
     build_report(f"sqlite:///{root / 'mlflow.db'}", tmp_path, profile="smoke")
     table = (tmp_path / "smoke" / "closed_loop.md").read_text()
     assert "runs 4" in table and "selfd_town1_2" in table and "No runs yet" not in table
+    assert "Town 2 day_clear SR %" in table and "stopped" in table
+    assert "## Recorded episodes" in table
+    folder = tmp_path / "smoke" / "closed_loop"
+    for row in ("cil_baseline", "bev_planner", "selfd_town1", "selfd_town1_2"):  # one episode each: its kind
+        kinds = [k for k in ("success", "failure") if (folder / f"{row}_{k}.mp4").is_file()]
+        assert len(kinds) == 1 and (folder / f"{row}_{kinds[0]}_topdown.png").is_file(), row
+        assert f"](closed_loop/{row}_{kinds[0]}.mp4)" in table and f"](closed_loop/{row}_{kinds[0]}_topdown.png)" in table
+    index = (tmp_path / "index.md") if (tmp_path / "index.md").is_file() else tmp_path / "smoke" / "index.md"
+    assert "SelfD (Town 1) drives better than the BEV planner" in index.read_text()
 
 
 def test_episode_config_from_plain_data():

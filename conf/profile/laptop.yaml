@@ -43,7 +43,8 @@ hours: [1.0, 3.0, 10.0]      # Fig. 7's x axis, 10x like the paper's 10 .. 100 h
 # to ~920 steps, ~24 s; the expert averages 6.8 m/s), and standing for 20 s ends an episode.
 closed_loop:
   samples: {train: 320, unlabelled: 320, val: 80}
+  recovery: 0.5              # share of train / unlabelled scenes with expert noise injection (CIL)
   routes: 3
   weathers: [day_clear, dusk_rain]
-  record: 2
+  record: 1
   episode: {timeout_speed: 4.0, timeout_slack: 10.0, max_stopped_s: 20.0}

@@ -19,7 +19,8 @@ closed_loop:                 # Table 5: NoCrash's 25 routes x 4 weathers, its ti
   # The paper does not give its CARLA split sizes: the labelled Town 1 split is sized as Table 1's
   # source (nS-Boston, 13K), the unlabelled data the same per town, val a quarter of it.
   samples: {train: 13000, unlabelled: 13000, val: 3250}
+  recovery: 0.5              # share of train / unlabelled scenes with expert noise injection (CIL)
   routes: 25
   weathers: null             # all four
-  record: 4
+  record: 2                  # the first n successes and n failures: mp4 + top-down PNG
   episode: {}

@@ -17,7 +17,8 @@ web_clip_seconds: 5.0        # every web clip 5 s (1 h: 2 clips, 20 frames); oth
 hours: [0.5, 1.0, 1.5]       # Fig. 7's x axis
 closed_loop:                 # Table 5: one route (252 m), one weather, cut to 50 steps (5 s) at most
   samples: {train: 16, unlabelled: 16, val: 8}   # per town
+  recovery: 0.5              # share of train / unlabelled scenes with expert noise injection (CIL)
   routes: 1
   weathers: [day_clear]
-  record: 1
+  record: 1                  # the first n successes and n failures: mp4 + top-down PNG
   episode: {timeout_speed: 50.0, timeout_slack: 0.0, max_stopped_s: 1.0}  # timeout = route length / 50 m/s

@@ -3,7 +3,12 @@
 # traffic (closed_loop.* in conf/config.yaml, sized by the profile); ADE / FDE open loop on a
 # labelled Town 2 split. SelfD rows: the what-if-uniform labeler with the bev_planner row's
 # model as the teacher, on unlabelled Town 1 (or Town 1 + Town 2) frames in all four weathers.
+# closed_loop.recovery of the labelled and unlabelled scenes are recovery data (the expert's
+# controls perturbed, labelled with its clean plan: CIL's noise injection).
 # Cells of kind closed_loop (selfd/sweep/closed_loop_cells.py). (Format: architecture.yaml.)
+# Columns: all episodes; the train weather day_clear and the unseen dusk_rain (every profile
+# drives both); the failed episodes by cause (counts per seed; stopped = stood for
+# episode.max_stopped_s).
 name: closed_loop
 title: Closed-Loop Evaluation
 cell: closed_loop
@@ -16,4 +21,7 @@ rows:
   selfd_town1_2: ['closed_loop.unlabelled=[town1,town2]']
 columns:
   - {target: town2, subset: all}
+  - {target: town2, subset: day_clear, metrics: [sr, rc, coll_per_10km]}
+  - {target: town2, subset: dusk_rain, metrics: [sr, rc, coll_per_10km]}
+  - {target: town2, subset: all, metrics: [collision, off_route, timeout, stuck]}
 metrics: [ade, fde, sr, rc, coll_per_10km]

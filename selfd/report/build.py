@@ -18,6 +18,7 @@ from selfd.atomic import atomic_write
 from selfd.report.aggregate import resolve_variants
 from selfd.report.claims import CLAIMS, NOT_RUN, Claim, Verdict, judge, resolution, table_groups
 from selfd.report.curves import plot_hours_curve
+from selfd.report.episodes import closed_loop_records
 from selfd.report.layouts import LAYOUTS
 from selfd.report.paper import load_paper
 from selfd.report.table_conf import TABLE_DIR, load_table_conf
@@ -185,6 +186,8 @@ def build_report(uri: str, out: str | Path, table_dir: str | Path = TABLE_DIR, l
         written += [figure] if drawn else []
         figures |= {figure.name} if figure else set()
         report = reports[layout.name] = table_report(layout, paper, conf, runs, figure and figure.name)
+        if layout.name == "closed_loop":  # Table 5's recorded episodes, linked
+            report.markdown += "\n" + closed_loop_records(uri, runs, db_ids, out)
         written.append(write_text(out / f"{layout.name}.md", report.markdown))
         written.append(write_text(out / f"{layout.name}.tex", report.latex))
     if len(kept) == len(layouts) and old_index:

@@ -285,8 +285,8 @@ CLAIMS = [
     Claim("hours", f"More pseudo-labeled web video lowers the {ADE}: the most hours beat the fewest on every target",
           more_hours_help()),
     # Table 5 (closed loop, CARLA; ours: the embedded world's Town 1 -> Town 2, NoCrash-style).
-    # Sec. 4.2, "Closed-Loop Evaluation in CARLA": "When training SelfD using pseudo-labeled data from Town 01, we achieve a near
-    # doubling in the success rate, from 12% to 25%" (Table 5: BEV Planner SR 12, SelfD (Town 1) 25).
+    # Sec. 4.2, "Closed-Loop Evaluation in CARLA": "When training SelfD using pseudo-labeled data
+    # from Town 01, we achieve a near doubling in the success rate, from 12% to 25%" (Table 5).
     Claim("closed_loop", "SelfD (Town 1) drives better than the BEV planner: a higher Town 2 success rate",
           better("selfd_town1", "bev_planner", "sr", "town2")),
     # Sec. 4.2, ibid.: "We further pseudo-label and use in pre-training an unlabeled dataset from Town 2

@@ -41,7 +41,9 @@ LOWER_IS_BETTER = ("ade", "fde", "coll", "coll_per_10km")
 HIGHER_IS_BETTER = ("sr", "rc")
 METRIC_LABELS = {"ade": "ADE", "fde": "FDE", "coll": "Coll. %", "sr": "SR %", "rc": "RC %",
                  "coll_per_10km": "Coll./10 km", "total_scenes": "Total scenes",
-                 "night_scenes": "Night scenes", "rainy_scenes": "Rainy scenes"}
+                 "night_scenes": "Night scenes", "rainy_scenes": "Rainy scenes",
+                 # Table 5's failed episodes by cause (counts per seed)
+                 "collision": "collision", "off_route": "off route", "timeout": "timeout", "stuck": "stopped"}
 METRIC_ORDER = list(METRIC_LABELS)
 ROW_LABELS = {"blind": "Blind (speed + command regression, no image)"}  # rows the paper does not have
 

@@ -1,6 +1,7 @@
 """What a table shows, from its own config conf/table/<name>.yaml (read as plain YAML).
 
-The keys used: `rows` (their order), `columns` ([{target, subset}]) and `metrics`; target
+The keys used: `rows` (their order), `columns` ([{target, subset, metrics (optional: this
+column's, else the table's)}]) and `metrics`; target
 `source` means the row's own dataset (Table 7, whose rows are datasets).
 """
 from __future__ import annotations
@@ -40,5 +41,6 @@ def declared_columns(conf: dict, layout: Layout, path: str = "") -> list[tuple[s
         if not isinstance(entry, dict) or "target" not in entry:
             raise SelfdError(f"{path or layout.name}: column {entry!r}: expected {{target, subset}}")
         target = "" if layout.row_field == "target" and entry["target"] == "source" else entry["target"]
-        columns += [(target, entry.get("subset", "all"), m) for m in conf.get("metrics") or []]
+        metrics = entry.get("metrics") or conf.get("metrics") or []  # a column's own metrics win
+        columns += [(target, entry.get("subset", "all"), m) for m in metrics]
     return columns

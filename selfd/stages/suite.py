@@ -3,7 +3,8 @@
 Config: {"suite", "towns" (one or more of the suite's towns), "split" (seeds the scenes: give
 the labelled and unlabelled data of a town different splits), "samples" (per town), "size"
 (W x H), "labelled", "weathers" (None: the train weathers if labelled, all if not), "seed",
-"encoding"}. Output: store/ (opens with selfd.stages.prepare.open_store), the towns' samples
+"encoding", "recovery" (optional: the share of recovery scenes, selfd/world/recovery.py;
+absent = 0)}. Output: store/ (opens with selfd.stages.prepare.open_store), the towns' samples
 one after the other, seen by the suite's camera (selfd.evaluate.suites.suite_samples).
 """
 from __future__ import annotations
@@ -29,7 +30,7 @@ def suite_prepare_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: S
                      encoding=config["encoding"]) as writer:
         for town in config["towns"]:
             samples = suite_samples(suite, town, n, size, config["labelled"], config["split"], weathers,
-                                    config["seed"])
+                                    config["seed"], recovery=config.get("recovery", 0.0))
             for sample in tqdm(samples, total=n, desc=f"render {suite.name}/{town}/{config['split']}",
                                unit="sample", disable=None):
                 writer.add(sample)

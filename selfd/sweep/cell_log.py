@@ -39,8 +39,9 @@ def cell_scenes(cell: Cell, cache: Cache) -> dict:
     scenes = {}
     for prefix, nodes in cell.plan.metrics.items():
         for node in nodes if isinstance(nodes, list) else [nodes]:
-            if (path := cache.path(node.ref) / SCENES).is_file():
-                scenes.setdefault(prefix, {}).update(json.loads(path.read_text()))
+            if (path := cache.path(node.ref) / SCENES).is_file():  # stages under one prefix: merged by subset
+                for subset, table in json.loads(path.read_text()).items():
+                    scenes.setdefault(prefix, {}).setdefault(subset, {}).update(table)
     return scenes
 
 
@@ -96,8 +97,9 @@ def log_cell(tracker, parent: str, cell: Cell, cache: Cache, error: str | None, 
                     (path := Path(tmp) / SCENES).write_text(json.dumps(scenes, sort_keys=True))
                     run.log_artifact(str(path))
             for node, name in cell.plan.artifacts:
-                if _belongs(node, name):
-                    run.log_artifact(str(cache.path(node.ref) / name))
+                path = cache.path(node.ref) / name
+                for file in (sorted(path.iterdir()) if path.is_dir() else [path]) if _belongs(node, name) else []:
+                    run.log_artifact(str(file))  # a directory: each of its files
     except CellFailed:
         pass
     return metrics

@@ -6,23 +6,32 @@ that planner as the teacher, pseudo-labelling unlabelled frames of those towns (
 weathers; one store holding the towns' frames one after the other). The row's model is then
 evaluated open loop (ADE / FDE on a labelled Town 2 split in all weathers) and closed loop
 (the Town 2 routes); both go under the target `town2`, the closed loop's subsets per weather.
+
+closed_loop.recovery is the share of recovery scenes (expert noise injection, labelled with
+its clean plan; selfd/world/recovery.py) in the labelled Town 1 split and in the unlabelled
+frames, which are collected the same way; the open-loop val split stays clean.
 """
 from __future__ import annotations
 
 from selfd.errors import SelfdError
 from selfd.evaluate.suites import get_suite
 from selfd.stages import Node
-from selfd.stages.closed_loop import recorded
+from selfd.stages.closed_loop import RECORDS
 from selfd.sweep.build import CellPlan, evaluate_node, train_node
 from selfd.sweep.recipes import selfd_student
 
 
 def suite_node(cfg: dict, towns: list[str], split: str, labelled: bool, weathers: list[str] | None = None) -> Node:
-    """The suite_prepare stage of `towns`' split, sized by the profile (samples per town)."""
+    """The suite_prepare stage of `towns`' split, sized by the profile (samples per town); the
+    train and unlabelled splits with closed_loop.recovery's share of recovery scenes."""
     cl, data = cfg["closed_loop"], cfg["data"]
     config = {"suite": cl["suite"], "towns": list(towns), "split": split, "samples": cl["samples"][split],
               "size": list(cfg["profile"]["image_size"]), "labelled": labelled, "weathers": weathers,
               "seed": data["seed"], "encoding": data["encoding"]}
+    recovery = float(cl["recovery"] or 0.0) if split != "val" else 0.0
+    if not 0.0 <= recovery <= 1.0:
+        raise SelfdError(f"closed_loop.recovery must be a share of scenes in [0, 1], got {cl['recovery']}")
+    config |= {"recovery": recovery} if recovery else {}  # clean data keeps its stage key
     return Node("suite_prepare", config, label=f"render {cl['suite']} {'+'.join(towns)}/{split}")
 
 
@@ -51,7 +60,7 @@ def closed_loop(cfg: dict, name: str) -> CellPlan:
     every = [suite.weather(w).name for w in cl["weathers"] or [w.name for w in suite.weathers]]
     source = plan.add(f"suite.{train}.train", suite_node(cfg, [train], "train", labelled=True))
     if cl["unlabelled"]:
-        frames = plan.add(f"suite.{'+'.join(cl['unlabelled'])}.unlabelled",
+        frames = plan.add(f"suite.{'_'.join(cl['unlabelled'])}.unlabelled",  # roles name metrics: no '+'
                           suite_node(cfg, cl["unlabelled"], "unlabelled", labelled=False))
         model = selfd_student(plan, tcfg, source, frames, name)
     else:
@@ -61,5 +70,5 @@ def closed_loop(cfg: dict, name: str) -> CellPlan:
     evaluate = plan.add(f"evaluate.{test}", evaluate_node(cfg, model.ref, val.ref, f"evaluate {name} on {test}"))
     drive = plan.add(f"closed_loop.{test}", drive_node(cfg, model, every, name))
     plan.metrics[test] = [evaluate, drive]
-    plan.artifacts += [(drive, f) for f in recorded(drive.config)]
+    plan.artifacts.append((drive, RECORDS))  # a directory: its files
     return plan

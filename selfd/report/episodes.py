@@ -1,0 +1,71 @@
+"""Table 5's recorded episodes in the report: per row, the mp4 and top-down PNG of a successful
+and a failed episode (the closed_loop stage's records.json and files, logged as the cell's
+artefacts), copied from MLflow into <report>/closed_loop/ and linked from closed_loop.md.
+
+Each row shows its lowest seed's latest run. Without runs in the database (exports only), the
+files and the index fetched earlier are kept and linked again.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+
+from selfd.atomic import atomic_write
+from selfd.tracking import fetch_artifact
+
+FOLDER = "closed_loop"        # next to closed_loop.md
+INDEX = "records.json"        # the stage's list of recorded episodes, and ours in FOLDER
+KINDS = {"video": ".mp4", "topdown": "_topdown.png"}
+
+
+def _picked(runs: pd.DataFrame) -> list[dict]:
+    """Per row, the run of its lowest seed (the latest of those)."""
+    runs = runs.assign(seed=pd.to_numeric(runs["tags.seed"], errors="coerce"))
+    runs = runs.sort_values(["tags.row", "seed", "start_time"], ascending=[True, True, False])
+    return runs.drop_duplicates("tags.row")[["tags.row", "seed", "run_id"]].to_dict("records")
+
+
+def fetch_records(uri: str, runs: pd.DataFrame, out: Path) -> list[dict]:
+    """Copy each row's recorded episodes into out/FOLDER and write their index there; the index."""
+    folder, found = Path(out) / FOLDER, []
+    for run in _picked(runs) if not runs.empty else []:
+        row, run_id = run["tags.row"], run["run_id"]
+        if (index := fetch_artifact(uri, run_id, INDEX, folder / f".{row}-{INDEX}")) is None:
+            continue
+        for rec in json.loads(index.read_text()):
+            names = {k: f"{row}_{rec['kind']}{ext}" for k, ext in KINDS.items()}
+            if all(fetch_artifact(uri, run_id, rec[k], folder / name) for k, name in names.items()):
+                found.append(rec | names | {"row": row, "seed": int(run["seed"]), "run_id": run_id})
+        index.unlink()
+    if found:
+        with atomic_write(folder / INDEX) as f:
+            f.write(json.dumps(found, indent=1))
+    return found
+
+
+def records_section(records: list[dict]) -> str:
+    """Markdown: a line per recorded episode with links to its mp4 and top-down PNG."""
+    if not records:
+        return ""
+    lines = ["## Recorded episodes", "",
+             "Per row (its lowest seed), the first successful and the first failed episode in route order: "
+             "the camera with the predicted waypoints (mp4) and the route, the path driven and any "
+             "collision from above (PNG).", "",
+             "| row | episode | outcome | route completion | video | top-down |", "|:--|:--|:--|--:|:--|:--|"]
+    for r in records:
+        rc = f"{r['route_completion']:.0f} %" if "route_completion" in r else ""
+        lines.append(f"| {r['row']} | {r['kind']}: route {r['route']:02d}, {r['weather']}, seed {r['seed']} | "
+                     f"{r['outcome']} | {rc} | [mp4]({FOLDER}/{r['video']}) | [png]({FOLDER}/{r['topdown']}) |")
+    return "\n".join(lines) + "\n"
+
+
+def closed_loop_records(uri: str, runs: pd.DataFrame, db_ids: set[str], out: Path) -> str:
+    """The recorded-episodes section of closed_loop.md: fetched from the database's runs, else
+    the index fetched by an earlier build."""
+    records = fetch_records(uri, runs[runs["run_id"].isin(db_ids)], out) if not runs.empty else []
+    kept = Path(out) / FOLDER / INDEX
+    if not records and kept.is_file():
+        records = json.loads(kept.read_text())
+    return records_section(records)
