@@ -16,7 +16,7 @@ from selfd.sweep.build import CellPlan
 from selfd.sweep.cell_log import CellLogger, log_cell
 from selfd.sweep.cells import Cell
 from selfd.tracking import Tracker
-from selfd.tracking.params import git_state
+from selfd.tracking.params import command_line, git_state
 from selfd.tracking.tracker import COMMAND_TAG, CONFIG_FILE, DIRTY_TAG
 
 NOW = 1_800_000_000.0  # the sweep's start (epoch s); entries before it are cache hits
@@ -130,7 +130,7 @@ def test_configs_command_and_git_tags(logged):
     assert sweep["profile"] == {"name": "smoke", "epochs": 3} and "labeler" not in sweep  # shared keys only
     assert sweep["cells"] == {c.run_name: c.key for c in cells}
     for tags in (run.data.tags, tracker.client.get_run(parent).data.tags):
-        assert "pytest" in tags[COMMAND_TAG]
+        assert tags[COMMAND_TAG] == command_line() != ""  # this process: pytest, or an xdist worker
         commit, dirty = git_state()
         if dirty is not None:  # selfd runs from its repository
             assert re.fullmatch(r"[0-9a-f]{40}", tags["mlflow.source.git.commit"])
