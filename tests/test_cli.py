@@ -90,8 +90,9 @@ def test_old_spellings_name_the_new_key(name, argv, new, monkeypatch, capsys):
     assert code == 2 and err.count("\n") == 1 and new in err
 
 
-def test_table_without_plus_says_what_to_type(monkeypatch, capsys):
-    code, _, err = run_main("sweep", ["table=pseudo_labeling"], monkeypatch, capsys)
+@pytest.mark.parametrize("name, argv", [("sweep", ["table=pseudo_labeling"]), ("cache", ["gc", "table=pseudo_labeling"])])
+def test_table_without_plus_says_what_to_type(name, argv, monkeypatch, capsys):
+    code, _, err = run_main(name, argv, monkeypatch, capsys)
     assert code == 2 and err.endswith("type +table=pseudo_labeling\n") and err.count("\n") == 1
 
 

@@ -75,7 +75,9 @@ def verify(args) -> int:
 
 
 def gc(args) -> int:
+    from selfd.cli.sweep import check_table_choice
     from selfd.sweep.cells import expand  # Hydra only when a table is asked for
+    check_table_choice(args.overrides)
     cells = expand(args.overrides)
     cache = Cache(cells[0].config["cache_dir"])
     referenced = {n.ref for c in cells for n in c.plan.nodes.values()}
