@@ -128,7 +128,8 @@ def test_tab_completion_through_the_console_script():
 
 # The child says "ready" once it has imported the command, so the signal lands in the command's
 # own start (loading Hydra, torch, composing the cells) and not in Python's start-up.
-CHILD = ("import sys; from selfd.cli import sweep; print('ready', file=sys.stderr, flush=True); "
+CHILD = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "  # xdist workers ignore SIGINT
+         "from selfd.cli import sweep; print('ready', file=sys.stderr, flush=True); "
          "sys.argv = ['selfd-sweep', *sys.argv[1:]]; sweep.main()")
 
 
