@@ -1,6 +1,8 @@
 """Lockstep batches vs one episode at a time (issue 13): the planner's batch-1 calls/s against its
 batched samples/s (the same model and threads), and closed-loop steps/s of the same Town 2
-episodes run one at a time and in one lockstep batch, whose outcomes must agree.
+episodes run one at a time and in one lockstep batch, whose outcomes must agree. The planner
+is the default profile's (bev_multi, its backbone and image size), untrained: its timing does
+not depend on its weights.
 
     nice -n 19 python -m benchmarks.closed_loop_lockstep            # 8 episodes, batch 8
     nice -n 19 python -m benchmarks.closed_loop_lockstep episodes=4 seconds=2
@@ -21,9 +23,9 @@ import torch
 from selfd.evaluate.closed_loop import ClosedLoopConfig, Episode, planner_policy, run_episodes
 from selfd.evaluate.suites import NOCRASH_REGULAR, load_town, make_routes
 from selfd.models.planner import PlannerConfig, build_planner
+from selfd.sweep.config import compose_config
 from selfd.world.render import Renderer
 
-SIZE = (128, 72)  # the laptop profile's planner input
 
 
 def _args(argv: list[str]) -> dict:
@@ -38,8 +40,8 @@ def _args(argv: list[str]) -> dict:
 
 def inference(policy, batch: int, seconds: float) -> float:
     """Samples per second of policy.batch on batches of `batch` random frames."""
-    rng = np.random.default_rng(0)
-    images = rng.integers(0, 256, (batch, SIZE[1], SIZE[0], 3), dtype=np.uint8)
+    rng, (w, h) = np.random.default_rng(0), policy.size
+    images = rng.integers(0, 256, (batch, h, w, 3), dtype=np.uint8)
     speeds, commands = rng.uniform(0, 10, batch), rng.integers(0, 3, batch)
     policy.batch(images, speeds, commands)
     n, start = 0, time.perf_counter()
@@ -49,11 +51,11 @@ def inference(policy, batch: int, seconds: float) -> float:
     return n / (time.perf_counter() - start)
 
 
-def episodes(n: int, steps: int) -> list[Episode]:
-    """The first n Town 2 routes in day_clear, cut to `steps` steps (a short timeout)."""
+def episodes(n: int, size: tuple[int, int]) -> list[Episode]:
+    """The first n Town 2 routes in day_clear, seen at `size`."""
     st = NOCRASH_REGULAR.town("town2")
     town, _ = load_town(st.config)
-    camera = NOCRASH_REGULAR.camera(*SIZE)
+    camera = NOCRASH_REGULAR.camera(*size)
     renderer, look = Renderer(camera, town.ground), NOCRASH_REGULAR.weather("day_clear").appearance(st.palette)
     return [Episode(town, route, look, camera, st.n_traffic, seed=r, renderer=renderer)
             for r, route in enumerate(make_routes(NOCRASH_REGULAR, "town2")[:n])]
@@ -68,10 +70,12 @@ def drive(policy, eps: list[Episode], batch: int, steps: int):
 
 def main(argv: list[str]) -> int:
     a = _args(argv)
+    profile = compose_config([])["profile"]
+    size = tuple(profile["image_size"])
     torch.manual_seed(0)
-    model = build_planner(PlannerConfig(kind="bev_multi", backbone="resnet18", image_size=SIZE))
+    model = build_planner(PlannerConfig(kind="bev_multi", backbone=profile["backbone"], image_size=size))
     policy, b = planner_policy(model, "cpu"), a["episodes"]
-    print(f"bev_multi resnet18 {SIZE[0]}x{SIZE[1]} (untrained: timing does not depend on weights), "
+    print(f"bev_multi {profile['backbone']} {size[0]}x{size[1]} (profile {profile['name']}), "
           f"torch threads {torch.get_num_threads()}, load average {os.getloadavg()[0]:.1f}", flush=True)
     one, many = [], []
     for _ in range(a["repeats"]):
@@ -79,7 +83,7 @@ def main(argv: list[str]) -> int:
         many.append(inference(policy, b, a["seconds"]))
     r1, rb = statistics.median(one), statistics.median(many)
     print(f"inference: batch 1 {r1:.1f} calls/s; batch {b} {rb:.1f} samples/s ({rb / r1:.1f}x)", flush=True)
-    eps = episodes(b, a["steps"])
+    eps = episodes(b, size)
     alone, alone_res = drive(policy, eps, 1, a["steps"])
     together, together_res = drive(policy, eps, b, a["steps"])
     same = all(x.outcome == y.outcome and x.steps == y.steps and np.allclose(x.ego, y.ego, atol=1e-3)
