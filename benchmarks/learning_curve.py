@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import json
 import statistics
-import sys
 from pathlib import Path
 
 from tqdm import tqdm
 
 from selfd.atomic import atomic_write
+from selfd.cli.base import run
 from selfd.errors import SelfdError
 from selfd.stages import METRICS, Cache
 from selfd.stages.prepare import open_store
@@ -132,8 +132,4 @@ def main(argv: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    try:
-        main(sys.argv[1:])
-    except SelfdError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        sys.exit(2)
+    run(main)  # selfd.cli.base: a SelfdError is one `error:` line (exit 2), Ctrl-C one line
