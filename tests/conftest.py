@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import sys
 
 import pytest
 import torch
@@ -14,6 +15,23 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+@pytest.fixture
+def run_cli(monkeypatch, capsys):
+    """run_cli(main, *argv) -> (exit status, stdout, stderr): a command's console-script main
+    (selfd.cli.<command>.main) on argv, in this process: the same path as the installed command,
+    without a new interpreter importing torch (seconds per call)."""
+    def run(main, *argv: str) -> tuple[int, str, str]:
+        monkeypatch.setattr(sys, "argv", ["selfd", *argv])
+        try:
+            main()
+            code = 0
+        except SystemExit as e:
+            code = e.code or 0
+        out = capsys.readouterr()
+        return code, out.out, out.err
+    return run
 
 
 @pytest.fixture(scope="module")

@@ -23,22 +23,13 @@ SCRIPTS = {"sweep": "selfd-sweep", "train": "selfd-train", "evaluate": "selfd-ev
            "measure": "selfd-measure-vo"}
 
 
-def run_main(name: str, argv: list[str], monkeypatch, capsys) -> tuple[int, str, str]:
-    """(exit status, stdout, stderr) of a command's console-script main, in this process."""
-    monkeypatch.setattr(sys, "argv", [SCRIPTS[name], *argv])
-    monkeypatch.setattr(signal, "signal", lambda *a: None)  # the sweep's SIGTERM handler stays out of pytest
-    try:
-        importlib.import_module(f"selfd.cli.{name}").main()
-        code = 0
-    except SystemExit as e:
-        code = e.code or 0
-    out = capsys.readouterr()
-    return code, out.out, out.err
+def main_of(name: str):
+    return importlib.import_module(f"selfd.cli.{name}").main
 
 
 @pytest.mark.parametrize("name", sorted(SCRIPTS))
-def test_every_command_honours_help(name, monkeypatch, capsys):
-    code, out, err = run_main(name, ["--help"], monkeypatch, capsys)
+def test_every_command_honours_help(name, run_cli):
+    code, out, err = run_cli(main_of(name), "--help")
     assert (code, err) == (0, "")
     assert f"    {SCRIPTS[name]} " in out  # an example
     assert any(part in out for part in ("options (key=default)", "config groups", "Configuration groups",
@@ -85,14 +76,14 @@ def test_help_and_cfg_job_of_a_dataclass_command(capsys):
 @pytest.mark.parametrize("name, argv, new", [("preview", ["preset=web"], "source="),
                                               ("report", ["tables=conf/table"], "table_dir="),
                                               ("train", ["data=nuscenes_boston"], "source=nuscenes_boston")])
-def test_old_spellings_name_the_new_key(name, argv, new, monkeypatch, capsys):
-    code, _, err = run_main(name, argv, monkeypatch, capsys)
+def test_old_spellings_name_the_new_key(name, argv, new, run_cli):
+    code, _, err = run_cli(main_of(name), *argv)
     assert code == 2 and err.count("\n") == 1 and new in err
 
 
 @pytest.mark.parametrize("name, argv", [("sweep", ["table=pseudo_labeling"]), ("cache", ["gc", "table=pseudo_labeling"])])
-def test_table_without_plus_says_what_to_type(name, argv, monkeypatch, capsys):
-    code, _, err = run_main(name, argv, monkeypatch, capsys)
+def test_table_without_plus_says_what_to_type(name, argv, run_cli):
+    code, _, err = run_cli(main_of(name), *argv)
     assert code == 2 and err.endswith("type +table=pseudo_labeling\n") and err.count("\n") == 1
 
 
@@ -126,11 +117,11 @@ def test_tab_completion_through_the_console_script():
     assert query.returncode == 0 and query.stdout.split() == ["+table=architecture"]
 
 
-# The child says "ready" once it has imported the command, so the signal lands in the command's
-# own start (loading Hydra, torch, composing the cells) and not in Python's start-up.
+# The child is selfd-sweep's main, saying "ready" as its command starts, so the signal lands in the
+# command's own start (loading Hydra, torch, composing the cells) and not in Python's start-up.
 CHILD = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "  # xdist workers ignore SIGINT
-         "from selfd.cli import sweep; print('ready', file=sys.stderr, flush=True); "
-         "sys.argv = ['selfd-sweep', *sys.argv[1:]]; sweep.main()")
+         "from selfd.cli import base, sweep; "
+         "base.run(lambda argv: [print('ready', file=sys.stderr, flush=True), sweep.command(argv)])")
 
 
 @pytest.mark.parametrize("delay", [0.0, 1.5])

@@ -7,7 +7,7 @@ from hydra import compose
 from omegaconf import OmegaConf
 
 from selfd.sweep.cells import expand
-from selfd.sweep.config import CONFIG, Composer, hydra_session, table_names
+from selfd.sweep.config import CONFIG, Composer, group_choices, hydra_session, table_names
 
 
 class _Recording(Composer):
@@ -42,7 +42,7 @@ def test_fast_compose_equals_hydra_compose_for_every_row_of_every_table():
     assert {c.table for c in cells} == set(table_names())
     rows = [overrides for overrides, _ in fast.calls if any(o.startswith("seed=") for o in overrides)]
     assert len(rows) == len(cells)  # every cell's composition is among those checked
-    assert len(fast._bases) < len(rows)  # most rows took the fast path (a shared base, values applied)
+    assert len({group_choices(o) for o, _ in fast.calls}) < len(rows)  # most rows share a base: the fast path
     with hydra_session():
         for overrides, got in fast.calls:
             want = OmegaConf.to_container(compose(CONFIG, overrides=overrides), resolve=True)

@@ -17,15 +17,9 @@ from selfd.tracking.tracker import PID_TAG, TrackingError
 ONE_CELL = ["+table=architecture", *SMOKE, "rows=[bev_none]", "targets=[nuscenes_singapore]"]
 
 
-def run_cli(args: list[str], monkeypatch, capsys) -> tuple[int, list[str], str]:
+def sweep_lines(run_cli, args: list[str]) -> tuple[int, list[str], str]:
     """(exit status, stderr's non-empty lines, stdout) of the sweep command line."""
-    monkeypatch.setattr(sys, "argv", ["selfd.sweep", *args])
-    code = 0
-    try:
-        sweep_cli.main()
-    except SystemExit as exit_info:
-        code = exit_info.code
-    out, err = capsys.readouterr()
+    code, out, err = run_cli(sweep_cli.main, *args)
     return code, [ln for ln in err.replace("\r", "\n").splitlines() if ln.strip()], out
 
 
@@ -40,18 +34,18 @@ def run_cli(args: list[str], monkeypatch, capsys) -> tuple[int, list[str], str]:
     (["profile.image_size=[48,x]"], "error: model.image_size=[48, 'x']: expected a list of integers "
                                     "(PlannerConfig.image_size)"),
 ])
-def test_bad_counts_and_typed_options_are_one_line_before_mlflow(args, message, tmp_path, monkeypatch, capsys):
+def test_bad_counts_and_typed_options_are_one_line_before_mlflow(args, message, tmp_path, monkeypatch, run_cli):
     monkeypatch.chdir(tmp_path)
-    code, err, _ = run_cli([*ONE_CELL, *args], monkeypatch, capsys)
+    code, err, _ = sweep_lines(run_cli, [*ONE_CELL, *args])
     assert (code, err) == (2, [message])
     assert not (tmp_path / "cache").exists() and not (tmp_path / "mlflow.db").exists()
 
 
-def test_garbage_database_is_one_line_naming_it(tmp_path, monkeypatch, capsys):
+def test_garbage_database_is_one_line_naming_it(tmp_path, monkeypatch, run_cli):
     monkeypatch.chdir(tmp_path)
     garbage = os.urandom(4096)
     (tmp_path / "mlflow.db").write_bytes(garbage)
-    code, err, _ = run_cli(ONE_CELL, monkeypatch, capsys)
+    code, err, _ = sweep_lines(run_cli, ONE_CELL)
     assert (code, err) == (2, [f"error: {tmp_path / 'mlflow.db'}: not an MLflow/SQLite database"])
     assert (tmp_path / "mlflow.db").read_bytes() == garbage and not (tmp_path / "cache").exists()
 
@@ -61,13 +55,13 @@ def test_garbage_database_is_one_line_naming_it(tmp_path, monkeypatch, capsys):
      "error: mlflow.db: MLflow tracking store failed: disk I/O error"),
     (KeyboardInterrupt(), 130, "interrupted"),
 ])
-def test_fault_mid_sweep_is_the_last_line_after_the_progress_bar(fault, code, last, tmp_path, monkeypatch, capsys):
+def test_fault_mid_sweep_is_the_last_line_after_the_progress_bar(fault, code, last, tmp_path, monkeypatch, run_cli):
     monkeypatch.chdir(tmp_path)
 
     def first_stage_done(*args):
         raise fault
     monkeypatch.setattr("selfd.sweep.run.CellLogger.__call__", first_stage_done)
-    status, err, _ = run_cli(ONE_CELL, monkeypatch, capsys)
+    status, err, _ = sweep_lines(run_cli, ONE_CELL)
     assert status == code and err[-1] == last and len([ln for ln in err if ln == last]) == 1
     assert all(ln.startswith("sweep architecture:") for ln in err[:-1]) and err[:-1]  # only bar redraws
     assert "Traceback" not in "\n".join(err)
@@ -75,7 +69,7 @@ def test_fault_mid_sweep_is_the_last_line_after_the_progress_bar(fault, code, la
     assert [r.info.status for r in parents] == ["KILLED" if code == 130 else "FAILED"]
 
 
-def test_sweep_start_ends_runs_of_a_dead_sweep(tmp_path, monkeypatch, capsys):
+def test_sweep_start_ends_runs_of_a_dead_sweep(tmp_path, monkeypatch, run_cli):
     """A SIGKILLed sweep, simulated: its parent and child RUNNING with the pid of a process gone.
     The next sweep (whose one cell is FINISHED already, so it computes nothing) ends them."""
     monkeypatch.chdir(tmp_path)
@@ -87,7 +81,7 @@ def test_sweep_start_ends_runs_of_a_dead_sweep(tmp_path, monkeypatch, capsys):
     killed = tracker.start_sweep("killed", gone)
     tracker.client.create_run(tracker.experiment_id, run_name="bev_none/seed0",
                               tags={"mlflow.parentRunId": killed, "cell_key": cell.key} | gone)
-    code, err, out = run_cli(ONE_CELL, monkeypatch, capsys)
+    code, err, out = sweep_lines(run_cli, ONE_CELL)
     assert code == 0, err
     assert "0 logged FINISHED, 1 skipped" in out and "2 RUNNING runs of dead sweep processes marked KILLED" in out
     parents, children = runs(tmp_path, "architecture")

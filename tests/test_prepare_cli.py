@@ -23,18 +23,6 @@ from selfd.data.store import Store
 SIZE = (80, 45)
 
 
-def run_cli(monkeypatch, capsys, *argv: str) -> tuple[int, str, str]:
-    """(exit status, stdout, stderr) of the prepare command line, run in this process."""
-    monkeypatch.setattr(sys, "argv", ["selfd-prepare", *argv])
-    try:
-        cli.run(prepare.command)
-        status = 0
-    except SystemExit as e:
-        status = e.code
-    out = capsys.readouterr()
-    return status, out.out, out.err
-
-
 def nuscenes_data(root):
     write_nuscenes(root, [NuScene("scene-0001"), NuScene("scene-0002", drive=LEFT_TURN),
                           NuScene("scene-0003", location="singapore-onenorth")])
@@ -83,12 +71,12 @@ def assert_same_samples(store: Store, expected: list) -> None:
 
 
 @pytest.mark.parametrize("name", DATASETS)
-def test_real_data_through_the_cli_is_the_adapters(name, tmp_path, monkeypatch, capsys):
+def test_real_data_through_the_cli_is_the_adapters(name, tmp_path, run_cli):
     source, make = DATASETS[name]
     root = tmp_path / name
     extra, adapter_samples = make(root)
     out = tmp_path / "out"
-    status, stdout, err = run_cli(monkeypatch, capsys, f"source={source}", f"root={root}", f"out={out}",
+    status, stdout, err = run_cli(prepare.main, f"source={source}", f"root={root}", f"out={out}",
                                   "image_size=[80,45]", *extra)
     assert status == 0 and not err.strip().startswith("error")
     store = Store(out)
@@ -100,9 +88,9 @@ def test_real_data_through_the_cli_is_the_adapters(name, tmp_path, monkeypatch, 
     assert json.loads((out / "manifest.json").read_text())["origin"] == store.origin
 
 
-def test_a_world_preset_records_preset_and_seed(tmp_path, monkeypatch, capsys):
+def test_a_world_preset_records_preset_and_seed(tmp_path, run_cli):
     out = tmp_path / "w"
-    status, stdout, _ = run_cli(monkeypatch, capsys, "source=waymo", "samples=2", "image_size=[48,32]", "workers=1",
+    status, stdout, _ = run_cli(prepare.main, "source=waymo", "samples=2", "image_size=[48,32]", "workers=1",
                                 "seed=3", f"out={out}")
     assert status == 0 and "from world preset waymo (seed 3)" in stdout
     assert Store(out).origin == {"kind": "world", "name": "waymo", "root": None, "files": None,
@@ -156,11 +144,11 @@ FAULTS = {  # name: (source, extra options, make the faulty dataset at root, the
 
 
 @pytest.mark.parametrize("name", FAULTS)
-def test_a_faulty_dataset_is_one_error_line(name, tmp_path, monkeypatch, capsys):
+def test_a_faulty_dataset_is_one_error_line(name, tmp_path, run_cli):
     source, extra, make, message = FAULTS[name]
     root, out = tmp_path / "data", tmp_path / "out"
     make(root)
-    status, stdout, err = run_cli(monkeypatch, capsys, f"source={source}", f"root={root}", f"out={out}",
+    status, stdout, err = run_cli(prepare.main, f"source={source}", f"root={root}", f"out={out}",
                                   "image_size=[80,45]", *extra)
     assert status == 2 and "wrote" not in stdout
     assert err.startswith("error: ") and err.count("\n") == 1 and message in err, err
@@ -177,17 +165,17 @@ def test_a_faulty_dataset_is_one_error_line(name, tmp_path, monkeypatch, capsys)
     (["source=waymo", "kind=real"], "kind=real: expected world or adapter"),
     (["source=kitti"], "unknown source 'kitti'"),
 ])
-def test_an_ambiguous_or_contradictory_source_is_one_error_line(argv, message, tmp_path, monkeypatch, capsys):
+def test_an_ambiguous_or_contradictory_source_is_one_error_line(argv, message, tmp_path, run_cli):
     argv = [a.replace("ROOT", str(tmp_path)) for a in argv]
-    status, stdout, err = run_cli(monkeypatch, capsys, *argv, f"out={tmp_path / 'out'}")
+    status, stdout, err = run_cli(prepare.main, *argv, f"out={tmp_path / 'out'}")
     assert status == 2 and err.startswith("error: ") and err.count("\n") == 1 and message in err, err
     assert not (tmp_path / "out").exists()
 
 
-def test_unreadable_videos_are_a_counted_skip(tmp_path, monkeypatch, capsys):
+def test_unreadable_videos_are_a_counted_skip(tmp_path, run_cli):
     write_video(tmp_path / "v" / "a.mp4", seconds=1.0)
     (tmp_path / "v" / "b.mp4").write_bytes(b"\x00" * 1000)
-    status, stdout, _ = run_cli(monkeypatch, capsys, "source=video", f"root={tmp_path / 'v'}",
+    status, stdout, _ = run_cli(prepare.main, "source=video", f"root={tmp_path / 'v'}",
                                 f"out={tmp_path / 'out'}", "image_size=[80,45]")
     assert status == 0 and "skipped 1 unreadable video file(s), e.g. " in stdout
     assert len(Store(tmp_path / "out")) == 2

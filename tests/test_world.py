@@ -2,13 +2,11 @@
 prepare CLI is deterministic, atomic and fails in one line."""
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 import yaml
 
+from selfd.cli import prepare
 from selfd.data.schema import DT, FORWARD, K, LEFT, RIGHT, to_ego_frame
 from selfd.data.store import Store
 from selfd.world.generate import (SIM_DT, SplitSpec, draw_look, frame_steps, render_scene, setup_scene,
@@ -17,11 +15,6 @@ from selfd.world.presets import PRESETS, get_preset
 from selfd.world.webvideo import WebSpec, web_statistics
 
 SMALL = (64, 36)
-
-
-def prepare(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "selfd.cli.prepare", *args],
-                          capture_output=True, text=True, timeout=300)
 
 
 def test_waypoints_are_the_experts_future_path():
@@ -81,19 +74,20 @@ def test_night_scenes_are_darker():
     assert np.mean(light["night"]) < 0.5 * np.mean(light["day"])
 
 
-def test_prepare_is_deterministic_and_seeded(tmp_path):
+def test_prepare_is_deterministic_and_seeded(tmp_path, run_cli):
     common = ["source=argoverse", "samples=50", "image_size=[48,32]", "workers=2"]
     for name, seed in (("a", 0), ("b", 0), ("c", 1)):
-        assert prepare(*common, f"seed={seed}", f"out={tmp_path / name}").returncode == 0
+        assert run_cli(prepare.main, *common, f"seed={seed}", f"out={tmp_path / name}")[0] == 0
     a, b, c = (Store(tmp_path / n) for n in "abc")
     assert len(a) == 50 and a.digest == b.digest != c.digest
     assert set(a.index["split"]) == {"train"} and a.index["labelled"].all()
 
 
-def test_prepare_web_renders_video_and_reads_it_back(tmp_path):
+def test_prepare_web_renders_video_and_reads_it_back(tmp_path, run_cli):
     out = tmp_path / "web"
-    r = prepare("source=web", "hours=0.01", "fps=1", "video_fps=4", "image_size=[48,32]", f"out={out}")
-    assert r.returncode == 0, r.stderr
+    code, _, err = run_cli(prepare.main, "source=web", "hours=0.01", "fps=1", "video_fps=4", "image_size=[48,32]",
+                           f"out={out}")
+    assert code == 0, err
     store = Store(out)
     stats = web_statistics(WebSpec(0.01, 3600.0, 4.0, (48, 32)), fps=1.0)  # 36 s: two 20-30 s clips
     assert stats["clips"] == 2 == store.index["scene"].nunique() and len(store) == stats["frames"]
@@ -136,11 +130,10 @@ def test_val_splits_have_power_in_unseen_towns():
     (["source=waymo", "split=test", "samples=5", "out=x"], "unknown split 'test'"),
     (["source=waymo", "colour=red", "out=x"], "unknown option 'colour'"),
 ])
-def test_prepare_bad_input_is_one_line(tmp_path, args, message):
-    r = subprocess.run([sys.executable, "-m", "selfd.cli.prepare", *args], capture_output=True,
-                       text=True, cwd=tmp_path, timeout=120)
-    assert r.returncode == 2
-    assert r.stderr.count("\n") == 1 and message in r.stderr
+def test_prepare_bad_input_is_one_line(tmp_path, monkeypatch, run_cli, args, message):
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run_cli(prepare.main, *args)
+    assert code == 2 and err.count("\n") == 1 and message in err
     assert not (tmp_path / "x").exists()
 
 

@@ -174,14 +174,23 @@ def _quiet_child() -> None:
 _FORK_HOOK: list[bool] = []
 
 
+def _interrupt(signum, frame) -> NoReturn:
+    raise KeyboardInterrupt
+
+
 def run(main: Callable[[list[str]], object]) -> None:
     """Run a CLI main; a SelfdError becomes one `error:` line on stderr and exit status 2,
-    Ctrl-C (KeyboardInterrupt) one `interrupted` line and exit status 130."""
-    if not _FORK_HOOK:
-        os.register_at_fork(after_in_child=_quiet_child)
-        _FORK_HOOK.append(True)
-    try:
-        main(sys.argv[1:])
+    Ctrl-C (KeyboardInterrupt) one `interrupted` line and exit status 130. SIGTERM (e.g. a
+    cluster's time limit) is Ctrl-C too, so MLflow runs end KILLED and caches stay whole."""
+    try:  # everything inside: a Ctrl-C in the first instant is one line too
+        if not _FORK_HOOK:
+            os.register_at_fork(after_in_child=_quiet_child)
+            _FORK_HOOK.append(True)
+        previous = signal.signal(signal.SIGTERM, _interrupt)
+        try:
+            main(sys.argv[1:])
+        finally:  # in-process callers (tests) get their own handler back
+            signal.signal(signal.SIGTERM, previous)
     except SelfdError as exc:
         last_line(f"error: {exc}", 2)
     except KeyboardInterrupt:

@@ -16,7 +16,6 @@ skipped, so a rerun (or a rerun after a kill) does only what is missing.
 """
 from __future__ import annotations
 
-import signal
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -108,10 +107,6 @@ def _task(cfg) -> None:
         sys.exit(1)
 
 
-def _interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt  # SIGTERM (e.g. a cluster's time limit): end the MLflow runs as KILLED
-
-
 def command(argv: list[str]) -> None:
     if any(a in cli.HELP for a in argv):  # ours first, then Hydra's groups and config
         print(__doc__.strip() + "\n")
@@ -131,7 +126,6 @@ def command(argv: list[str]) -> None:
 
 
 def main() -> None:
-    signal.signal(signal.SIGTERM, _interrupt)
     cli.run(command)
 
 

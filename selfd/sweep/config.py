@@ -118,17 +118,31 @@ def _is_group_choice(override: str) -> bool:
     return "." not in key and (CONF_DIR / key).is_dir()
 
 
+def group_choices(overrides: list[str]) -> tuple[str, ...]:
+    """The config-group choices among `overrides` (model=cil, +table=x), sorted: what decides
+    Hydra's defaults tree, so override lists with the same choices share one composition."""
+    return tuple(sorted(o for o in overrides if _is_group_choice(o)))
+
+
+# Group choices -> their composition on conf/, shared by every Composer of the process that
+# composes outside a running Hydra app: conf/ is read once per process (a sweep expands its cells
+# once; tests and --show-rows expand many times).
+_CONF_BASES: dict[tuple[str, ...], DictConfig] = {}
+
+
 class Composer:
     """compose_config for many cells: override lists with the same config-group choices share
     one Hydra composition, and their plain `key=value` overrides are applied to a copy of it the
     way Hydra applies them (after composing, OmegaConf.update with merge). Hydra's defaults
-    tree is the slow part of a composition (~0.1 s), and a table's rows and seeds mostly differ
-    in values only."""
+    tree is the slow part of a composition (~0.1-0.3 s), and a table's rows and seeds mostly
+    differ in values only."""
 
     def __init__(self):
         self._bases: dict[tuple[str, ...], DictConfig] = {}
 
     def __call__(self, overrides: list[str]) -> dict:
+        if not GlobalHydra.instance().is_initialized():  # our own session on conf/: its bases are shared
+            self._bases = _CONF_BASES
         with hydra_session():
             try:
                 return OmegaConf.to_container(self._compose(list(overrides)), resolve=True)
@@ -136,7 +150,7 @@ class Composer:
                 raise ConfigError(_one_line(e)) from None
 
     def _compose(self, overrides: list[str]) -> DictConfig:
-        groups = tuple(sorted(o for o in overrides if _is_group_choice(o)))
+        groups = group_choices(overrides)
         values = OverridesParser.create().parse_overrides([o for o in overrides if not _is_group_choice(o)])
         if any(v.is_add() or v.is_force_add() or v.is_delete() for v in values):
             return compose(CONFIG, overrides=overrides)  # rare: let Hydra handle +key / ~key
