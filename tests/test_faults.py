@@ -75,8 +75,10 @@ def test_sweep_start_ends_runs_of_a_dead_sweep(tmp_path, monkeypatch, run_cli):
     monkeypatch.chdir(tmp_path)
     (cell,) = expand(ONE_CELL)
     tracker = Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", "selfd/architecture")
-    with tracker.sweep("done") as parent, tracker.cell(parent, cell.run_name, {}, {"cell_key": cell.key}):
+    parent = tracker.start_sweep("done")
+    with tracker.cell(parent, cell.run_name, {}, {"cell_key": cell.key}):
         pass
+    tracker.end_sweep(parent)
     gone = {PID_TAG: dead_pid()}
     killed = tracker.start_sweep("killed", gone)
     tracker.client.create_run(tracker.experiment_id, run_name="bev_none/seed0",

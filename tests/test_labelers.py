@@ -173,12 +173,12 @@ def test_bad_labeler_configs_are_clear_errors(teacher, frames, tmp_path):
         label(teacher, frames, LabelerConfig(name="dvo"), tmp_path / "x")
     with pytest.raises(SelfdError, match="needs prior="):
         label(teacher, frames, LabelerConfig(name="whatif_prior"), tmp_path / "x")
-    with pytest.raises(SelfdError, match="not the vo labeler"):
+    with pytest.raises(SelfdError, match="vo: quality_threshold 0.5 needs a teacher's sigma"):
         label(None, frames, LabelerConfig(name="vo", quality_threshold=0.5), tmp_path / "x")
     with pytest.raises(SelfdError, match="left no pseudo-labels"):
         label(teacher, frames, LabelerConfig(queries=1, quality_threshold=1.0), tmp_path / "x")
     small = build_planner(PlannerConfig(backbone="resnet18", image_size=(W, 32), hidden=8))
-    with pytest.raises(SelfdError, match="teacher takes 64x32"):
+    with pytest.raises(SelfdError, match="frames are 64x36 but the planner takes 64x32"):
         label(small, frames, LabelerConfig(), tmp_path / "x")
     assert not (tmp_path / "x").exists()
 

@@ -1,6 +1,8 @@
 """The report on crafted runs: mean ± std, best marked, paper beside, notes, claims, no runs."""
 from __future__ import annotations
 
+import shutil
+
 import pandas as pd
 import pytest
 
@@ -11,6 +13,7 @@ from selfd.report.aggregate import latest_per_cell
 from selfd.report.build import build_report
 from selfd.report.claims import CLAIMS, HOLDS, NOT_RUN
 from selfd.report.curves import plot_hours_curve
+from selfd.report.table_conf import TABLE_DIR
 from selfd.tracking import Tracker
 
 # Table 1 ADE per seed: single-branch is best (so "multi-branch beats single-branch" fails),
@@ -26,7 +29,15 @@ rows: {blind: [], cil_baseline: [], bev_none: [], bev_command: [], bev_speed: []
        bev_single_branch: []}
 columns: [{target: nuscenes_singapore, subset: all}]
 metrics: [ade, fde]
+report: {label: Table 1, order: 1, paper: architecture, target: nuscenes_singapore}
 """
+
+
+def with_project_tables(folder) -> None:
+    """The project's tables (conf/table) into `folder`, but for those already there."""
+    for path in TABLE_DIR.glob("*.yaml"):
+        if not (folder / path.name).exists():
+            shutil.copy(path, folder / path.name)
 
 
 def _log(tracker, parent, name, tags, metrics, params=None):
@@ -66,7 +77,8 @@ def _log_tables(uri):
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
-    root, uri = tables_root(tmp_path_factory, "report", TABLE_CONF)
+    root, uri = tables_root(tmp_path_factory, "report", TABLE_CONF)  # Table 1 with our rows and FDE
+    with_project_tables(root / "tables")
     _log_tables(uri)
     build_report(uri, root / "reports", root / "tables", profile="paper")
     written = build_report(uri, root / "reports", root / "tables", profile="smoke")
@@ -129,6 +141,9 @@ def test_hours_table_and_curve(report):
 def test_no_runs_yet(tmp_path):
     uri = f"sqlite:///{tmp_path}/absent.db"
     (tmp_path / "tables").mkdir()
+    with pytest.raises(SelfdError, match="no table to report"):  # an empty table folder: one line
+        main([f"tracking_uri={uri}", f"out={tmp_path}/reports", f"table_dir={tmp_path}/tables"])
+    with_project_tables(tmp_path / "tables")
     main([f"tracking_uri={uri}", f"out={tmp_path}/reports", f"table_dir={tmp_path}/tables"])
     arch = (tmp_path / "reports" / "architecture.md").read_text()
     assert "No runs yet" in arch and "| bev_command_speed | yes | yes | 1.14 |" in " ".join(arch.split())

@@ -8,8 +8,7 @@ import pytest
 from test_sweep import SMOKE, count, runs
 
 from selfd.report.build import build_report
-from selfd.report.table_conf import declared_columns, load_table_conf
-from selfd.report.layouts import BY_NAME
+from selfd.report.table_conf import load_spec
 from selfd.stages import Cache
 from selfd.sweep.cells import expand
 
@@ -20,7 +19,7 @@ ROWS = {"initial_dataset": ("waymo/bev_planner", "waymo/pretrained", "waymo/fine
 
 
 def rows_run(table: str) -> list[str]:
-    return list(ROWS.get(table) or load_table_conf(table)["rows"])
+    return list(ROWS.get(table) or load_spec(table).rows)
 
 
 @pytest.fixture(scope="module")
@@ -65,11 +64,11 @@ def test_every_table_fills_every_column(smoke_sweeps):
     for table, result in results.items():
         assert not result.failed, result.failed
         parents, children = runs(root, table)
-        conf = load_table_conf(table)
+        spec = load_spec(table)
         assert sorted(r.data.tags["row"] for r in children) == sorted(rows_run(table))
         for run in children:
             assert run.info.status == "FINISHED"
-            for target, subset, metric in declared_columns(conf, BY_NAME[table]):
+            for target, subset, metric in spec.columns:
                 if subset == "all":  # smoke val splits are too small to hold every condition
                     assert run.data.metrics[f"{target}/{subset}/{metric}"] >= 0, (table, run.info.run_name)
     hours = sorted(float(r.data.tags["hours"]) for r in runs(root, "hours")[1])

@@ -5,7 +5,10 @@
 # A table file: name, title, cell (how a row's stages chain: selfd/sweep/build.py), seeded
 # (false: one cell per row whatever `seeds` says), overrides (applied to every row, before the
 # row's own and the command line's), rows, columns (what the report shows: target dataset x
-# condition subset; target `source` is the row's own source dataset) and metrics.
+# condition subset; target `source` is the row's own source dataset), metrics and report (the
+# report's label, order, paper table, figure ...: selfd/report/table_conf.py; the sweep carries
+# it under `table`, never in a cell's key). A new table is one such file (+ its claims, if any:
+# selfd/report/claims.py).
 name: architecture
 title: Model Architecture
 cell: supervised
@@ -22,3 +25,8 @@ rows:                        # the bev_* rows use the default model, bev_multi (
 columns:
   - {target: nuscenes_singapore, subset: all}
 metrics: [ade]
+report:                      # what the report makes of it (selfd/report/table_conf.py)
+  label: Table 1
+  order: 1
+  paper: architecture        # its numbers in selfd/report/paper_tables.yaml
+  target: nuscenes_singapore # the paper's ADE column has no dataset of its own

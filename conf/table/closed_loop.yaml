@@ -25,3 +25,10 @@ columns:
   - {target: town2, subset: dusk_rain, metrics: [sr, rc, coll_per_10km]}
   - {target: town2, subset: all, metrics: [collision, off_route, timeout, stuck]}
 metrics: [ade, fde, sr, rc, coll_per_10km]
+report:
+  label: Table 5
+  order: 5
+  paper: closed_loop
+  target: town2
+  episodes: true             # each row's recorded episodes (mp4, top-down PNG), linked
+  setting_skip: []           # the setting note names the profile's closed_loop knobs too

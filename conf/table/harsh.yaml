@@ -18,3 +18,7 @@ columns:
   - {target: waymo, subset: rain}
   - {target: waymo, subset: night}
 metrics: [ade, fde]
+report:
+  label: Table 3
+  order: 3
+  paper: harsh

@@ -15,3 +15,9 @@ rows:
 columns:
   - {target: source, subset: all}
 metrics: [total_scenes, night_scenes, rainy_scenes]
+report:
+  label: Table 7
+  order: 7
+  paper: harsh_statistics
+  row_field: target          # a run's dataset is its row
+  counts: true

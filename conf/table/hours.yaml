@@ -16,3 +16,9 @@ columns:
   - {target: argoverse, subset: all}
   - {target: waymo, subset: all}
 metrics: [ade, fde]
+report:
+  label: Figure 7
+  order: 8
+  paper: hours_scaling       # no numbers, the hours range only; the title is this file's
+  row_field: hours           # the runs' hours tags are the rows (and the curve's x axis)
+  figure: {kind: hours_curve, file: hours.png, link: curve}

@@ -23,3 +23,7 @@ columns:
   - {target: argoverse, subset: all}
   - {target: waymo, subset: all}
 metrics: [ade, fde]
+report:
+  label: Tables 4 and 8
+  order: 4
+  paper: initial_dataset

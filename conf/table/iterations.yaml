@@ -16,3 +16,7 @@ columns:
   - {target: argoverse, subset: all}
   - {target: waymo, subset: all}
 metrics: [ade, fde]
+report:
+  label: Table 6
+  order: 6
+  paper: iterations

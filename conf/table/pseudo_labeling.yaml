@@ -25,3 +25,8 @@ columns:
   - {target: argoverse, subset: all}
   - {target: waymo, subset: all}
 metrics: [ade, fde, coll]
+report:
+  label: Table 2
+  order: 2
+  paper: pseudo_labeling
+  figure: {kind: artifact, file: whatif.png, row: finetuned_whatif_uniform, link: "what-if pseudo-labels (Fig. 3)"}

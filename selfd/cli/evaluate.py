@@ -18,6 +18,7 @@ import tempfile
 from pathlib import Path
 
 from selfd.cli import base as cli
+from selfd.core.input_size import check_input_size
 from selfd.errors import SelfdError
 
 OWN = ("checkpoint", "target", "split", "out")
@@ -53,11 +54,8 @@ def check_size(folder: Path, cfg: dict) -> None:
     planner = folder / "planner.json"
     if not planner.is_file():
         raise SelfdError(f"{planner}: missing (a trained planner's folder holds model.pt and planner.json)")
-    size = list(json.loads(planner.read_text())["image_size"])
-    if size != list(cfg["profile"]["image_size"]):
-        raise SelfdError(f"{folder}: the planner takes {size[0]}x{size[1]} frames but profile "
-                         f"{cfg['profile']['name']} prepares {'x'.join(map(str, cfg['profile']['image_size']))}; "
-                         "pass the profile it was trained at")
+    check_input_size(cfg["profile"]["image_size"], json.loads(planner.read_text())["image_size"],
+                     f"{folder} at profile {cfg['profile']['name']}")
 
 
 def command(argv: list[str]) -> dict | None:

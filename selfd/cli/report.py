@@ -23,16 +23,19 @@ class ReportArgs:
 
 def command(argv: list[str]) -> None:
     args = parse(ReportArgs, argv, __doc__, old={"tables": "table_dir"})
+    # imported after parsing: a bad option fails fast
     from selfd.report.build import DEFAULT_PROFILE, TABLE_DIR, build_report, profile_dir
-    from selfd.report.layouts import LAYOUTS  # after parsing: a bad option fails fast
+    from selfd.report.table_conf import load_specs
     from selfd.tracking import DEFAULT_URI
     profile = args.profile or DEFAULT_PROFILE
-    written = build_report(args.tracking_uri or DEFAULT_URI, args.out, args.table_dir or TABLE_DIR, profile=profile,
+    table_dir = args.table_dir or TABLE_DIR
+    specs = load_specs(table_dir)  # read once: the tables reported and those kept
+    written = build_report(args.tracking_uri or DEFAULT_URI, args.out, table_dir, specs, profile=profile,
                            runs_dir=args.runs or None)
     for path in written:
         print(path)
     folder = profile_dir(args.out, profile)
-    kept = [layout.name for layout in LAYOUTS if folder / f"{layout.name}.md" not in written]
+    kept = [spec.name for spec in specs if folder / f"{spec.name}.md" not in written]
     if kept:
         print(f"kept as they were in {folder} (no runs of profile {profile}): {', '.join(kept)}",
               file=sys.stderr)

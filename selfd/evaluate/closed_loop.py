@@ -30,6 +30,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from selfd.core.input_size import check_input_size, input_size
 from selfd.data.schema import DT, K, to_ego_frame
 from selfd.errors import SelfdError
 from selfd.evaluate.controller import Controller, ControllerConfig
@@ -227,7 +228,7 @@ class PlannerPolicy:
 
         self.model, self.device = model, resolve_device(device)
         model.to(self.device).eval()
-        self.size = tuple(model.cfg.image_size)
+        self.size = input_size(model)
 
     def __call__(self, image: np.ndarray, speed: float, command: int) -> np.ndarray:
         return self.batch(image[None], np.array([speed]), np.array([command]))[0]
@@ -235,10 +236,7 @@ class PlannerPolicy:
     def batch(self, images: np.ndarray, speeds: np.ndarray, commands: np.ndarray) -> np.ndarray:
         import torch
 
-        w, h = self.size
-        if images.shape[1:] != (h, w, 3):
-            raise ClosedLoopError(f"planner_policy: the model takes {w}x{h} images, the camera gives "
-                                  f"{images.shape[2]}x{images.shape[1]}; render at the model's image_size")
+        check_input_size((images.shape[2], images.shape[1]), self.size, "planner_policy")
         dev = self.device
         with torch.inference_mode():
             x = torch.from_numpy(np.ascontiguousarray(images.transpose(0, 3, 1, 2))).to(dev)

@@ -1,7 +1,9 @@
-"""Pseudo-labelers: what-if (uniform, prior), no-what-if (VO inputs), VO labels
-(docs/ARCHITECTURE.md, Pseudo-labelers)."""
-from selfd.labelers.label import LABELERS, LabelerConfig, label, quality_filter, teacher_labels
+"""Pseudo-labelers: what-if (uniform, prior), no-what-if (VO inputs), VO labels, each a class
+registered by name in registry.py (docs/ARCHITECTURE.md, Pseudo-labelers). Importing the package
+registers the built-in ones (label.py)."""
+from selfd.labelers.label import LabelerConfig, TeacherLabeler, label, quality_filter, teacher_labels
+from selfd.labelers.registry import LABELERS, Given, Labeler, get_labeler, labeler
 from selfd.labelers.sampling import prior_queries, source_distribution, uniform_queries
 
-__all__ = ["LABELERS", "LabelerConfig", "label", "prior_queries", "quality_filter", "source_distribution",
-           "teacher_labels", "uniform_queries"]
+__all__ = ["LABELERS", "Given", "Labeler", "LabelerConfig", "TeacherLabeler", "get_labeler", "label", "labeler",
+           "prior_queries", "quality_filter", "source_distribution", "teacher_labels", "uniform_queries"]

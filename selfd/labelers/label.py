@@ -1,4 +1,5 @@
-"""Pseudo-label an unlabelled store (paper Sec. 3.4; Table 2's rows), one labeler per name:
+"""Pseudo-label an unlabelled store (paper Sec. 3.4; Table 2's rows), one registered labeler per
+name (selfd/labelers/registry.py; docs/ARCHITECTURE.md, Pseudo-labelers):
 
   whatif_uniform  S queries per frame, speed ~ U[0, v_max], command ~ U{L, F, R}; the teacher's
                   plan for each query is a label ("what if" augmentation);
@@ -22,22 +23,22 @@ import pandas as pd
 import torch
 from tqdm import tqdm
 
+from selfd.core.input_size import check_input_size
 from selfd.data.adapters.common import Horizon
 from selfd.data.pseudo import PseudoLabels, label_table, write_pseudo_labels
 from selfd.data.schema import DT
 from selfd.data.store import Store
 from selfd.errors import SelfdError
+from selfd.labelers.registry import Given, Labeler, get_labeler, labeler
 from selfd.labelers.sampling import prior_queries, source_distribution, uniform_queries
 from selfd.train.ddp import resolve_device
 from selfd.vo.frames import estimate_frames
 from selfd.vo.odometry import VOConfig
 
-LABELERS = ("whatif_uniform", "whatif_prior", "no_whatif", "vo")
-
 
 @dataclass
 class LabelerConfig:
-    name: str = "whatif_uniform"  # one of LABELERS
+    name: str = "whatif_uniform"  # a registered labeler (registry.LABELERS)
     queries: int = 10  # S, what-if queries per frame (the paper does not give S)
     v_max: float = 12.0  # m/s, top of the uniform speed range (the sources drive at <= ~12 m/s)
     quality_threshold: float | None = None  # drop labels with sigma below this; None: off
@@ -46,16 +47,20 @@ class LabelerConfig:
     vo: VOConfig = field(default_factory=VOConfig)
     video_root: str | None = None  # the frames' video folder when the store's manifest can't say
 
-    def check(self) -> None:
-        if self.name not in LABELERS:
-            raise SelfdError(f"unknown labeler {self.name!r}; expected one of {', '.join(LABELERS)}")
+    def check(self) -> type[Labeler]:
+        """The registered labeler of this config, once the config is one it can use."""
+        kind = get_labeler(self.name)
         if self.queries < 1 or not self.v_max > 0:
             raise SelfdError(f"labeler {self.name}: queries must be >= 1 and v_max > 0 "
                              f"(got {self.queries}, {self.v_max})")
         t = self.quality_threshold
-        if t is not None and (self.name == "vo" or not 0.0 <= t <= 1.0):
-            raise SelfdError(f"labeler {self.name}: quality_threshold {t} must be in [0, 1] and "
-                             "needs a teacher's sigma (not the vo labeler)")
+        if t is not None and not 0.0 <= t <= 1.0:
+            raise SelfdError(f"labeler {self.name}: quality_threshold {t} must be in [0, 1]")
+        if t is not None and not kind.needs_teacher:
+            raise SelfdError(f"labeler {self.name}: quality_threshold {t} needs a teacher's sigma, "
+                             f"and {self.name} labels without a teacher (set quality_threshold=null)")
+        kind.check(self)
+        return kind
 
 
 def quality_filter(table: pd.DataFrame, threshold: float | None) -> pd.DataFrame:
@@ -65,20 +70,20 @@ def quality_filter(table: pd.DataFrame, threshold: float | None) -> pd.DataFrame
     return table[table["sigma"].to_numpy() >= threshold].reset_index(drop=True)
 
 
-def _check_teacher(teacher, frames: Store) -> None:
+def check_teacher(teacher, frames: Store, who: str = "teacher_labels") -> None:
+    """A teacher planner that takes `frames` (their size and horizon K); who: what needs it."""
     if teacher is None:
-        raise SelfdError("what-if and no_whatif labelers need a teacher planner")
-    size = tuple(getattr(getattr(teacher, "cfg", None), "image_size", (frames.width, frames.height)))
-    k = getattr(getattr(teacher, "cfg", None), "k", frames.horizon)
-    if size != (frames.width, frames.height) or k != frames.horizon:
-        raise SelfdError(f"{frames.path}: frames are {frames.width}x{frames.height} with K={frames.horizon} "
-                         f"but the teacher takes {size[0]}x{size[1]} with K={k}")
+        raise SelfdError(f"{who} needs a teacher planner")
+    check_input_size(frames, teacher)
+    k = teacher.cfg.k
+    if k != frames.horizon:
+        raise SelfdError(f"{frames.path}: frames have K={frames.horizon} waypoints but the teacher plans K={k}")
 
 
 def teacher_labels(teacher, frames: Store, rows: np.ndarray, speeds: np.ndarray, commands: np.ndarray,
                    batch_size: int = 64, device: str = "cpu") -> tuple[np.ndarray, np.ndarray]:
     """The teacher's plans (n, S, K, 2) and sigmas (n, S) for queries (n, S) on frame rows (n,)."""
-    _check_teacher(teacher, frames)
+    check_teacher(teacher, frames)
     dev = resolve_device(device)
     n, s = speeds.shape
     waypoints = np.empty((n, s, frames.horizon, 2), np.float32)
@@ -98,50 +103,99 @@ def teacher_labels(teacher, frames: Store, rows: np.ndarray, speeds: np.ndarray,
     return waypoints, sigma
 
 
-def _queries(frames: Store, cfg: LabelerConfig, prior, horizon: Horizon, counts: dict):
-    """Frame rows (n,) and their queries: speeds, commands (n, S)."""
-    rng = np.random.default_rng(cfg.seed)
-    rows = np.arange(len(frames), dtype=np.int64)
-    if cfg.name == "whatif_uniform":
-        return (rows, *uniform_queries(len(rows), cfg.queries, cfg.v_max, rng))
-    if cfg.name == "whatif_prior":
+class TeacherLabeler(Labeler):
+    """A labeler whose labels are the teacher's plans for its (speed, command) queries."""
+
+    needs_teacher = True
+
+    def queries(self, frames: Store, given: Given) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Frame rows (n,) and their queries: speeds, commands (n, S)."""
+        raise NotImplementedError
+
+    def rng(self) -> np.random.Generator:
+        return np.random.default_rng(self.cfg.seed)
+
+    def label(self, frames: Store, given: Given, counts: dict) -> pd.DataFrame:
+        rows, speeds, commands = self.queries(frames, given)
+        waypoints, sigma = teacher_labels(given.teacher, frames, rows, speeds, commands, given.batch_size,
+                                          given.device)
+        n, s = speeds.shape
+        return label_table(np.repeat(rows, s), np.tile(np.arange(s), n), speeds.ravel(), commands.ravel(),
+                           waypoints.reshape(n * s, frames.horizon, 2), sigma.ravel())
+
+
+@labeler("whatif_uniform")
+class WhatIfUniform(TeacherLabeler):
+    whatifs = True
+
+    def queries(self, frames, given):
+        rows = np.arange(len(frames), dtype=np.int64)
+        return (rows, *uniform_queries(len(rows), self.cfg.queries, self.cfg.v_max, self.rng()))
+
+
+@labeler("whatif_prior")
+class WhatIfPrior(TeacherLabeler):
+    needs_prior = True
+    whatifs = True
+
+    def queries(self, frames, given):
+        rows = np.arange(len(frames), dtype=np.int64)
+        return (rows, *prior_queries(len(rows), self.cfg.queries, given.prior, self.rng()))
+
+
+@labeler("no_whatif")
+class NoWhatIf(TeacherLabeler):
+    needs_vo = True
+
+    def queries(self, frames, given):
+        est = given.vo
+        ok = est.valid
+        return est.rows[ok], est.speed[ok, None], est.command[ok, None]
+
+
+@labeler("vo")
+class VOTrajectory(Labeler):
+    needs_vo = True
+
+    def label(self, frames, given, counts):
+        est = given.vo
+        keep = est.valid & est.complete
+        counts["no_future"] = int((est.valid & ~est.complete).sum())
+        n = int(keep.sum())
+        return label_table(est.rows[keep], np.zeros(n), est.speed[keep], est.command[keep],
+                           est.waypoints[keep], np.full(n, np.nan))
+
+
+def _given(kind: type[Labeler], cfg: LabelerConfig, teacher, frames: Store, prior, counts: dict,
+           batch_size: int, device: str) -> Given:
+    """What `kind` declared it needs, checked and computed once."""
+    if kind.needs_teacher:
+        check_teacher(teacher, frames, f"labeler {kind.name}")
+    dist = None
+    if kind.needs_prior:
         if prior is None:
-            raise SelfdError("labeler whatif_prior needs prior= the labelled source store or its (speeds, commands)")
+            raise SelfdError(f"labeler {kind.name} needs prior= the labelled source store or its (speeds, commands)")
         dist = source_distribution(prior) if isinstance(prior, Store) else prior
-        return (rows, *prior_queries(len(rows), cfg.queries, dist, rng))
-    est = estimate_frames(frames, cfg.vo, horizon, cfg.video_root)
-    counts["no_vo"] = int((~est.valid).sum())
-    ok = est.valid
-    return est.rows[ok], est.speed[ok, None], est.command[ok, None]
-
-
-def _vo_table(frames: Store, cfg: LabelerConfig, horizon: Horizon, counts: dict) -> pd.DataFrame:
-    est = estimate_frames(frames, cfg.vo, horizon, cfg.video_root)
-    keep = est.valid & est.complete
-    counts.update(no_vo=int((~est.valid).sum()), no_future=int((est.valid & ~est.complete).sum()))
-    n = int(keep.sum())
-    return label_table(est.rows[keep], np.zeros(n), est.speed[keep], est.command[keep],
-                       est.waypoints[keep], np.full(n, np.nan))
+    est = None
+    if kind.needs_vo:
+        est = estimate_frames(frames, cfg.vo, Horizon(frames.horizon, DT, cfg.command_threshold), cfg.video_root)
+        counts["no_vo"] = int((~est.valid).sum())
+    return Given(teacher if kind.needs_teacher else None, dist, est, batch_size, device)
 
 
 def label(teacher, frames: Store, cfg: LabelerConfig, out_dir, batch_size: int = 64, device: str = "cpu",
           prior=None, teacher_key: str = "") -> PseudoLabels:
-    """Pseudo-label every frame of `frames` into a new set at out_dir (see the module docstring).
+    """Pseudo-label every frame of `frames` into a new set at out_dir with cfg's registered labeler
+    (see the module docstring).
 
-    teacher: a Planner (None for `vo`); prior: the labelled source Store or its (speeds, commands)
-    arrays (`whatif_prior` only); teacher_key: recorded in the manifest (e.g. its stage key).
+    teacher: a Planner (for a labeler that needs_teacher; None otherwise); prior: the labelled
+    source Store or its (speeds, commands) arrays (needs_prior); teacher_key: recorded in the
+    manifest (e.g. its stage key).
     """
-    cfg.check()
-    horizon = Horizon(frames.horizon, DT, cfg.command_threshold)
+    kind = cfg.check()
     counts: dict = {"frames": len(frames)}
-    if cfg.name == "vo":
-        table = _vo_table(frames, cfg, horizon, counts)
-    else:
-        rows, speeds, commands = _queries(frames, cfg, prior, horizon, counts)
-        waypoints, sigma = teacher_labels(teacher, frames, rows, speeds, commands, batch_size, device)
-        n, s = speeds.shape
-        table = label_table(np.repeat(rows, s), np.tile(np.arange(s), n), speeds.ravel(), commands.ravel(),
-                            waypoints.reshape(n * s, frames.horizon, 2), sigma.ravel())
+    given = _given(kind, cfg, teacher, frames, prior, counts, batch_size, device)
+    table = kind(cfg).label(frames, given, counts)
     counts["labels_before_filter"] = len(table)
     table = quality_filter(table, cfg.quality_threshold)
     if table.empty:

@@ -5,7 +5,8 @@ import math
 
 import pandas as pd
 
-from selfd.report.layouts import METRIC_LABELS, Layout
+from selfd.report.layouts import METRIC_LABELS
+from selfd.report.table_conf import TableSpec
 from selfd.tracking.reader import SEED_PARAM, config_digest
 
 GROUP = ["profile", "data"]      # never averaged together: each gets its own table
@@ -49,10 +50,10 @@ def _tag(run: pd.Series, name: str, default="unknown"):
     return default if value is None or (isinstance(value, float) and math.isnan(value)) else value
 
 
-def _row_key(run: pd.Series, layout: Layout, target: str):
-    if layout.row_field == "target":
+def _row_key(run: pd.Series, spec: TableSpec, target: str):
+    if spec.row_field == "target":
         return target
-    if layout.row_field == "hours":
+    if spec.row_field == "hours":
         return float(_tag(run, "hours", "nan"))
     shown = run.get(REPORT_ROW)
     return shown if isinstance(shown, str) else _tag(run, "row", run.get("run_name"))
@@ -81,7 +82,7 @@ def _variants_of(rows: pd.DataFrame) -> tuple[dict[str, str], int]:
     return variants, int((rows[DIGEST] == main).sum())
 
 
-def resolve_variants(runs: pd.DataFrame, layout: Layout) -> tuple[pd.DataFrame, list[str]]:
+def resolve_variants(runs: pd.DataFrame, spec: TableSpec) -> tuple[pd.DataFrame, list[str]]:
     """The latest run per cell, each with the row it is shown in (REPORT_ROW): runs whose config
     differs from their row's (see _main_digest) are never averaged into it. They become a row
     "<row> (<diff>)" of their own, or, where rows are not named rows (hours, datasets), are left
@@ -96,7 +97,7 @@ def resolve_variants(runs: pd.DataFrame, layout: Layout) -> tuple[pd.DataFrame, 
         for digest, diff in variants.items():
             picked = rows.index[rows[DIGEST] == digest]
             label, n = f"{row} ({diff})", len(picked)
-            if layout.row_field == "row":
+            if spec.row_field == "row":
                 runs.loc[picked, REPORT_ROW] = label
                 notes.append(f"Variant {label}: {n} run(s) whose config differs from that of the {n_main} "
                              f"run(s) of row {row}; shown as its own row, never averaged into it.")
@@ -106,7 +107,7 @@ def resolve_variants(runs: pd.DataFrame, layout: Layout) -> tuple[pd.DataFrame, 
     return runs.drop(index=dropped), notes
 
 
-def runs_to_long(runs: pd.DataFrame, layout: Layout) -> pd.DataFrame:
+def runs_to_long(runs: pd.DataFrame, spec: TableSpec) -> pd.DataFrame:
     """Every finite `<target>/<subset>/<metric>` value of every run, with its row and group.
 
     Tables other than counts keep only the metrics the report knows (ADE, FDE, Coll., ...).
@@ -118,10 +119,10 @@ def runs_to_long(runs: pd.DataFrame, layout: Layout) -> pd.DataFrame:
             if len(parts) != 3 or pd.isna(value):
                 continue
             target, subset, metric = parts[0][len("metrics."):], parts[1], parts[2]
-            if not layout.counts and metric not in METRIC_LABELS:
+            if not spec.counts and metric not in METRIC_LABELS:
                 continue
-            row = _row_key(run, layout, target)
-            if layout.row_field == "target":  # the dataset is the row, not part of the column
+            row = _row_key(run, spec, target)
+            if spec.row_field == "target":  # the dataset is the row, not part of the column
                 target = ""
             out.append((_tag(run, "profile"), _tag(run, "data"), row,
                         _tag(run, "seed", ""), run["run_id"], target, subset, metric, float(value)))
@@ -146,7 +147,7 @@ def groups(runs: pd.DataFrame) -> list[tuple[str, str]]:
     return sorted(pairs)
 
 
-def group_runs(runs: pd.DataFrame, profile: str, data: str, layout: Layout) -> tuple[pd.DataFrame, list[str]]:
+def group_runs(runs: pd.DataFrame, profile: str, data: str, spec: TableSpec) -> tuple[pd.DataFrame, list[str]]:
     """One group's runs as resolve_variants gives them, with its variant notes."""
     mask = [(_tag(r, "profile"), _tag(r, "data")) == (profile, data) for _, r in runs.iterrows()]
-    return resolve_variants(runs[mask] if len(runs) else runs, layout)
+    return resolve_variants(runs[mask] if len(runs) else runs, spec)

@@ -2,6 +2,10 @@
 index.md with the claims. The runs are the committed exports (reports/runs/<profile>/<table>.jsonl)
 and the MLflow database when there is one, merged by run_id (never the cache).
 
+The tables are the specs of conf/table/*.yaml (selfd/report/table_conf.py), in their order; a
+table's figure and its linked closed-loop episodes are what its spec says, its claims those
+registered for it (selfd/report/claims.py).
+
 Reports are never lost: the default profile writes reports/, another profile reports/<profile>/
 (only when asked); a table with no runs of the profile keeps its files, and its figure and index
 lines, as they were.
@@ -16,12 +20,11 @@ import pandas as pd
 from selfd.atomic import atomic_write
 
 from selfd.report.aggregate import resolve_variants
-from selfd.report.claims import CLAIMS, NOT_RUN, Claim, Verdict, judge, resolution, table_groups
-from selfd.report.curves import plot_hours_curve
+from selfd.report.claims import NOT_RUN, Claim, Verdict, judge, registered_claims, resolution, table_groups
+from selfd.report.curves import paper_hours, plot_hours_curve
 from selfd.report.episodes import closed_loop_records
-from selfd.report.layouts import LAYOUTS
 from selfd.report.paper import load_paper
-from selfd.report.table_conf import TABLE_DIR, load_table_conf
+from selfd.report.table_conf import TABLE_DIR, TableSpec, load_specs
 from selfd.report.tables import TableReport, table_report
 from selfd.errors import SelfdError
 from selfd.tracking import fetch_artifact
@@ -29,9 +32,6 @@ from selfd.tracking.export import check_folder, read_exports
 from selfd.tracking.reader import records_frame, run_records
 
 DEFAULT_PROFILE = "laptop"  # conf/config.yaml's default profile: its reports are reports/<table>.*
-HOURS_FIGURE = "hours.png"
-WHATIF_FIGURE = "whatif.png"  # Fig. 3, logged by the label stage's cells (selfd/stages/label.py)
-WHATIF_SOURCE = ("pseudo_labeling", "finetuned_whatif_uniform")  # the run it is taken from
 INDEX = "index.md"
 
 
@@ -57,13 +57,14 @@ def table_runs(uri: str, runs_dir: str | Path, table: str, profile: str) -> tupl
     return records_frame(mine), ids
 
 
-def whatif_figure(uri: str, runs: pd.DataFrame, out: Path) -> Path | None:
-    """reports/whatif.png from the latest what-if-uniform run that logged one (seed order)."""
+def artifact_figure(uri: str, runs: pd.DataFrame, row: str, name: str, out: Path) -> Path | None:
+    """out/<name> from the latest run of `row` that logged an artefact `name` (e.g. the what-if
+    figure, Fig. 3, that the label stage's cells log: selfd/stages/label.py)."""
     if runs.empty or "tags.row" not in runs:
         return None
-    picked = runs[runs["tags.row"] == WHATIF_SOURCE[1]].sort_values("start_time", ascending=False)
+    picked = runs[runs["tags.row"] == row].sort_values("start_time", ascending=False)
     for run_id in picked["run_id"]:
-        if (path := fetch_artifact(uri, run_id, WHATIF_FIGURE, out / WHATIF_FIGURE)) is not None:
+        if (path := fetch_artifact(uri, run_id, name, out / name)) is not None:
             return path
     return None
 
@@ -75,28 +76,35 @@ def _replace_figure(path: Path, make) -> tuple[Path | None, bool]:
     return drawn, drawn is not None
 
 
-def table_figure(layout, uri: str, runs: pd.DataFrame, db_ids: set[str], out: Path) -> tuple[Path | None, bool]:
-    """The figure of a regenerated table (hours curve, what-if figure) or None, and whether it
-    was written now. The what-if figure lives in MLflow only: with none of the table's runs in
-    the database, the one there is kept."""
-    if layout.name == "hours":
+def table_figure(spec: TableSpec, uri: str, runs: pd.DataFrame, db_ids: set[str], out: Path,
+                 paper: dict | None = None) -> tuple[Path | None, bool]:
+    """The figure of a regenerated table (its spec's: an hours curve, a run's artefact) or None,
+    and whether it was written now. An artefact lives in MLflow only: with none of the table's
+    runs in the database, the one there is kept."""
+    figure = spec.figure
+    if figure is None:
+        return None, False
+    path = out / figure.file
+    if figure.kind == "hours_curve":
+        hours = paper_hours(spec, paper)
+
         def curve():
             try:
-                return plot_hours_curve(resolve_variants(runs, layout)[0], out / HOURS_FIGURE)
+                return plot_hours_curve(resolve_variants(runs, spec)[0], path, paper=hours)
             except SelfdError:  # no run with an hours tag
                 return None
-        return _replace_figure(out / HOURS_FIGURE, curve)
-    if layout.name == WHATIF_SOURCE[0]:
-        in_db = runs[runs["run_id"].isin(db_ids)]
-        if in_db.empty:
-            return (out / WHATIF_FIGURE if (out / WHATIF_FIGURE).is_file() else None), False
-        return _replace_figure(out / WHATIF_FIGURE, lambda: whatif_figure(uri, in_db, out))
-    return None, False
+        return _replace_figure(path, curve)
+    in_db = runs[runs["run_id"].isin(db_ids)]
+    if in_db.empty:
+        return (path if path.is_file() else None), False
+    return _replace_figure(path, lambda: artifact_figure(uri, in_db, figure.row, figure.file, out))
 
 
-def evaluate_claims(reports: dict[str, TableReport], claims=CLAIMS) -> list[tuple[Claim, str, Verdict]]:
-    """(claim, "profile, data" or "", verdict) for each claim and each group its table has, table
-    by table in the order of `claims`; a table's image gate gates its other claims (claims.judge)."""
+def evaluate_claims(reports: dict[str, TableReport], claims=None) -> list[tuple[Claim, str, Verdict]]:
+    """(claim, "profile, data" or "", verdict) for each claim (default: every registered one) and
+    each group its table has, table by table in the order of `claims`; a table's image gate gates
+    its other claims (claims.judge)."""
+    claims = registered_claims() if claims is None else claims
     results = []
     for table in dict.fromkeys(c.table for c in claims):
         mine = [c for c in claims if c.table == table]
@@ -111,7 +119,7 @@ def evaluate_claims(reports: dict[str, TableReport], claims=CLAIMS) -> list[tupl
 
 def kept_lines(old_index: str, report: TableReport) -> list[str]:
     """A kept table's lines of the earlier index.md: its table line, then its claim lines."""
-    label, name = report.layout.label, report.layout.name
+    label, name = report.spec.label, report.spec.name
     lines = old_index.splitlines()
     table = [line for line in lines if line.startswith(f"- [{label}: ")]
     claims = [line for line in lines if line.startswith(f"- {label}: ")]
@@ -130,19 +138,18 @@ def index_text(source: str, reports: dict[str, TableReport], verdicts, figures: 
             continue
         groups = "; ".join(f"profile {p}, data {d}" for p, d in r.stats)
         state = f"{r.runs} runs ({groups})" if r.runs else "no runs yet"
-        extra = f", [curve]({HOURS_FIGURE})" if name == "hours" and HOURS_FIGURE in figures else ""
-        if name == WHATIF_SOURCE[0] and WHATIF_FIGURE in figures:
-            extra += f", [what-if pseudo-labels (Fig. 3)]({WHATIF_FIGURE})"
-        lines.append(f"- [{r.layout.label}: {r.title}]({name}.md) ([LaTeX]({name}.tex){extra}): {state}")
+        figure = r.spec.figure
+        extra = f", [{figure.link}]({figure.file})" if figure and figure.file in figures else ""
+        lines.append(f"- [{r.spec.label}: {r.title}]({name}.md) ([LaTeX]({name}.tex){extra}): {state}")
     if kept:
         lines += ["", "Kept from an earlier build (this one has no runs of their profile): "
-                  + ", ".join(reports[n].layout.label for n in kept) + "."]
+                  + ", ".join(reports[n].spec.label for n in kept) + "."]
     lines += ["", "## Claims", "", "Whether each of the paper's claims holds on these runs (means over seeds "
               "± std; Δ: the effect with its 95 % interval, from a bootstrap over eval scenes matched by seed "
               "and scene). It holds or does not hold when the interval lies on one side, else it is unresolved.", ""]
     for table, rows in groupby(verdicts, key=lambda v: v[0].table):
         report = reports.get(table)
-        label = report.layout.label if report else table
+        label = report.spec.label if report else table
         for claim, group, verdict in rows:
             why, where = (f" ({verdict.reason})" if verdict.reason else ""), (f" ({group})" if group else "")
             lines.append(f"- {label}: {claim.text}: **{verdict.status}**{why}{where}. {verdict.evidence}")
@@ -167,30 +174,36 @@ def _has_files(out: Path, name: str) -> bool:
     return (out / f"{name}.md").is_file() or (out / f"{name}.tex").is_file()
 
 
-def build_report(uri: str, out: str | Path, table_dir: str | Path = TABLE_DIR, layouts=LAYOUTS,
-                 claims=CLAIMS, profile: str = DEFAULT_PROFILE, runs_dir: str | Path | None = None) -> list[Path]:
+def build_report(uri: str, out: str | Path, table_dir: str | Path = TABLE_DIR,
+                 layouts: list[TableSpec] | None = None, claims: list[Claim] | None = None,
+                 profile: str = DEFAULT_PROFILE, runs_dir: str | Path | None = None) -> list[Path]:
     """Write the report of `profile` into profile_dir(out, profile) from the exports under
-    `runs_dir` (default: <out>/runs) and the database at `uri`; returns the files written."""
+    `runs_dir` (default: <out>/runs) and the database at `uri`; returns the files written.
+    The tables: `layouts` (TableSpecs), default every table of `table_dir`; the claims: default
+    every registered one."""
     check_folder(Path(out), "out")
+    specs = load_specs(table_dir) if layouts is None else list(layouts)
+    if not specs:
+        raise SelfdError(f"table_dir={table_dir}: no table to report (a <name>.yaml with rows)")
+    claims = registered_claims() if claims is None else claims
     runs_dir = Path(out) / "runs" if runs_dir is None else Path(runs_dir)
     out, paper, reports, written, figures, kept = profile_dir(out, profile), load_paper(), {}, [], set(), {}
     old_index = (out / INDEX).read_text() if (out / INDEX).is_file() else ""
-    for layout in layouts:
-        runs, db_ids = table_runs(uri, runs_dir, layout.name, profile)
-        conf = load_table_conf(layout.name, table_dir)
-        if runs.empty and _has_files(out, layout.name):  # never replace a table by "no runs yet"
-            reports[layout.name] = table_report(layout, paper, conf, runs)
-            kept[layout.name] = kept_lines(old_index, reports[layout.name])
+    for spec in specs:
+        runs, db_ids = table_runs(uri, runs_dir, spec.name, profile)
+        if runs.empty and _has_files(out, spec.name):  # never replace a table by "no runs yet"
+            reports[spec.name] = table_report(spec, paper, runs=runs)
+            kept[spec.name] = kept_lines(old_index, reports[spec.name])
             continue
-        figure, drawn = table_figure(layout, uri, runs, db_ids, out) if not runs.empty else (None, False)
+        figure, drawn = table_figure(spec, uri, runs, db_ids, out, paper) if not runs.empty else (None, False)
         written += [figure] if drawn else []
         figures |= {figure.name} if figure else set()
-        report = reports[layout.name] = table_report(layout, paper, conf, runs, figure and figure.name)
-        if layout.name == "closed_loop":  # Table 5's recorded episodes, linked
-            report.markdown += "\n" + closed_loop_records(uri, runs, db_ids, out)
-        written.append(write_text(out / f"{layout.name}.md", report.markdown))
-        written.append(write_text(out / f"{layout.name}.tex", report.latex))
-    if len(kept) == len(layouts) and old_index:
+        report = reports[spec.name] = table_report(spec, paper, runs=runs, figure=figure and figure.name)
+        if spec.episodes:  # the recorded closed-loop episodes, linked (Table 5)
+            report.markdown += "\n" + closed_loop_records(uri, runs, db_ids, out, folder=spec.name)
+        written.append(write_text(out / f"{spec.name}.md", report.markdown))
+        written.append(write_text(out / f"{spec.name}.tex", report.latex))
+    if len(kept) == len(specs) and old_index:
         return written  # nothing regenerated: the index stays as it was
     verdicts = evaluate_claims(reports, [c for c in claims if c.table not in kept])
     text = index_text(_source(uri, runs_dir, profile), reports, verdicts, figures, kept)

@@ -1,9 +1,10 @@
-"""The paper's claims, checked on our runs. One Claim per entry in CLAIMS, each worded as the
-paper states it (the comment above it cites where). A check reads one (profile, data) group of
-its table (selfd.report.paired.TableData) and gives a verdict with effect sizes and 95 %
-intervals: holds (the interval is on the claimed side), does not hold (on the other side),
-unresolved (it straddles), or not run yet. On the paper's own numbers (exact, no interval)
-the comparison is of the points.
+"""The paper's claims, checked on our runs. A table's claims are one function registered with
+`@claims("<table>")` (below; the report reads the registry, TABLE_CLAIMS, in registration
+order): a Claim each, worded as the paper states it (the comment above it cites where). A
+check reads one (profile, data) group of its table (selfd.report.paired.TableData) and gives a
+verdict with effect sizes and 95 % intervals: holds (the interval is on the claimed side), does
+not hold (on the other side), unresolved (it straddles), or not run yet. On the paper's own
+numbers (exact, no interval) the comparison is of the points.
 
 Image gate: Tables 1 and 2 open with a precondition, that the planner's source-val ADE is at
 most GATE_FACTOR × the blind control's (speed and command, no image). Until it holds, the
@@ -15,6 +16,7 @@ from __future__ import annotations
 import math
 import statistics
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import Callable
 
 from selfd.report.intervals import decide, gain
@@ -27,11 +29,6 @@ TARGETS = ("nuscenes_singapore", "argoverse", "waymo")  # the paper's targets fo
 SOURCE, BLIND = "nuscenes_boston", "blind"
 GATE_FACTOR = 0.8       # issue 11: the planner must beat the blind control by 20 %
 NO_GAIN_MARGIN = 0.05   # ours (the paper gives none): a relative gain below 5 % is "no benefit"
-# each table's baseline row (hours: the fewest hours) and the subset its claims are about
-BASELINES = {"architecture": ("bev_command_speed", "all"), "pseudo_labeling": ("bev_planner", "all"),
-             "harsh": ("bev_planner", "night"), "iterations": ("bev_planner", "all"), "hours": (min, "all"),
-             "closed_loop": ("bev_planner", "all")}
-RESOLVED = {"closed_loop": ("sr", "points")}  # tables whose claims are not about ADE (m): metric, unit
 SR_MARGIN = 5.0   # ours (the paper gives none): SR points a row may lose and still be "at least as good"
 
 
@@ -48,6 +45,39 @@ class Claim:
     text: str
     check: Callable[[TableData], Verdict]
     gate: bool = False   # a precondition: the table's other verdicts stand only while it holds
+
+
+@dataclass(frozen=True)
+class TableClaims:
+    """A table's claims and what its "smallest resolvable difference" line compares: the
+    baseline row (a function of the rows: e.g. min, the fewest hours) and the subset its claims
+    are about, on `metric` in `unit`."""
+    table: str
+    claims: tuple[Claim, ...]
+    baseline: str | Callable | None = None   # None: no resolution line
+    subset: str = "all"
+    metric: str = "ade"
+    unit: str = "m"
+
+
+TABLE_CLAIMS: dict[str, TableClaims] = {}   # table -> its claims, in registration order
+
+
+def claims(table: str, baseline: str | Callable | None = None, subset: str = "all", metric: str = "ade",
+           unit: str = "m"):
+    """Register a table's claims: decorates fn(claim) -> [Claim, ...], where claim(text, check,
+    gate=False) makes a Claim of `table`. A table registers once."""
+    def register(fn):
+        if table in TABLE_CLAIMS:
+            raise ValueError(f"claims of table {table!r} registered twice")
+        TABLE_CLAIMS[table] = TableClaims(table, tuple(fn(partial(Claim, table))), baseline, subset, metric, unit)
+        return fn
+    return register
+
+
+def registered_claims(tables=None) -> list[Claim]:
+    """Every registered claim (of `tables` only, where given), table by table in registration order."""
+    return [c for t, entry in TABLE_CLAIMS.items() if tables is None or t in tables for c in entry.claims]
 
 
 def _missing(rows, what: str) -> Verdict:
@@ -191,18 +221,18 @@ def judge(claims: list[Claim], data: TableData) -> list[Verdict]:
 
 def table_groups(report) -> list[tuple[str, TableData]]:
     """("profile, data", TableData) of each group of a TableReport."""
-    return [(f"{p}, {d}", table_data(report.layout, stats, report.group_runs[(p, d)]))
+    return [(f"{p}, {d}", table_data(report.spec, stats, report.group_runs[(p, d)]))
             for (p, d), stats in report.stats.items()]
 
 
-def resolution(table: str, data: TableData, metric: str = "ade") -> str | None:
+def resolution(table: str, data: TableData) -> str | None:
     """The smallest difference a group can resolve, per target: half the width of the 95 %
-    interval of a paired difference between the table's baseline and another row (≈ 2 × its
-    standard error; the median over rows)."""
-    if table not in BASELINES or data.long is None:
+    interval of a paired difference between the table's baseline (its registered claims') and
+    another row (≈ 2 × its standard error; the median over rows)."""
+    entry = TABLE_CLAIMS.get(table)
+    if entry is None or entry.baseline is None or data.long is None:
         return None
-    metric, unit = RESOLVED.get(table, (metric, "m"))
-    rows, (base, subset) = set(data.stats["row"]), BASELINES[table]
+    rows, base, subset, metric, unit = set(data.stats["row"]), entry.baseline, entry.subset, entry.metric, entry.unit
     base = base(rows) if callable(base) and rows else base
     parts = []
     for t in _targets(data, (base,), metric, subset) if base in rows else []:
@@ -220,85 +250,122 @@ def resolution(table: str, data: TableData, metric: str = "ade") -> str | None:
 
 
 ADE = METRIC_LABELS["ade"]
-CLAIMS = [
-    Claim("architecture", f"Image gate: the BEV planner's (bev_command_speed) source-val {ADE} is at most "
-          f"{GATE_FACTOR:g} × the blind control's (speed and command, no image)",
-          image_gate("bev_command_speed"), gate=True),
-    # Sec. 4.2: "Our proposed BEV planner with both speed and conditional command input gives the
-    # best ADE performance on nS-Singapore" (Table 1; Fig. 8's single branch, 1.21, included).
-    Claim("architecture", "The BEV planner with speed and command has the lowest nS-Singapore ADE of the BEV "
-          "planners", best_of("bev_command_speed", "bev_")),
-    # Sec. 4.2: "Our proposed BEV planner achieves a 1.14 ADE (a nearly 40% reduction in error
-    # compared to CIL)" (Table 1: 1.14 vs 1.86).
-    Claim("architecture", "The BEV planner (bev_command_speed) beats the CIL baseline on nS-Singapore",
-          better("bev_command_speed", "cil_baseline")),
-    # Fig. 8 caption: "A multi-branch projection model (c) provides the best results with 1.14 ADE
-    # on NS-Singapore in contrast to ... 1.21 ADE for (b)", the single learned branch.
-    Claim("architecture", "Multi-branch beats single-branch on nS-Singapore",
-          better("bev_command_speed", "bev_single_branch")),
-    # Sec. 4.2: "we find the speed measurements to be critical to BEV waypoint prediction"
-    # (Table 1: speed only 1.33, command only 4.64).
-    Claim("architecture", "Speed is critical: the BEV planner with speed only beats it with command only",
-          better("bev_speed", "bev_command")),
-    Claim("pseudo_labeling", f"Image gate: the baseline's (bev_planner) source-val {ADE} is at most "
-          f"{GATE_FACTOR:g} × the blind control's (speed and command, no image)",
-          image_gate("bev_planner"), gate=True),
-    # Sec. 4.1: the nS-Boston -> nS-Singapore split "is challenging due to the significant domain
-    # shift" (the paper prints no source-val numbers: a precondition of our runs).
-    Claim("pseudo_labeling", "The domain shift is real: the baseline's error on every target exceeds its "
-          "error on its own source's held-out split", domain_shift("bev_planner", SOURCE, TARGETS)),
-    # Sec. 4.2: "pre-training over the pseudo-labeled YouTube data and fine-tuning on the clean
-    # dataset consistently improves ADE, FDE, and collision metrics across evaluation settings".
-    Claim("pseudo_labeling", "Fine-tuned SelfD (what-if uniform) improves ADE, FDE and Coll. over the baseline "
-          "on every target", better_on_every_target("finetuned_whatif_uniform", "bev_planner",
-                                                    ("ade", "fde", "coll"), targets=TARGETS)),
-    # Table 2 caption: "We find uniform sampling to work best"; Sec. 4.2: "our pre-training
-    # pipeline [improves] over mixing-based approaches" (FixMatch); Table 2 marks it best.
-    Claim("pseudo_labeling", "Fine-tuned what-if-uniform has the lowest ADE of the fine-tuned rows on every target",
-          best_of("finetuned_whatif_uniform", "finetuned_", targets=TARGETS)),
-    # Sec. 4.3: self-training without what-if "results in worse performance compared to the
-    # baseline BEV planning model, e.g., 1.18 vs. 1.14 ADE and 2.23 vs. 2.16 FDE" (nS-Singapore).
-    Claim("pseudo_labeling", "Self-training without what-if (fine-tuned no_whatif) is worse than the baseline "
-          "on nS-Singapore ADE and FDE", better_on_every_target("bev_planner", "finetuned_no_whatif",
-                                                               ("ade", "fde"), targets=("nuscenes_singapore",))),
-    # Sec. 4.2: a VO teacher "results in reduced performance" (Table 2: pre-trained VO 4.63,
-    # 4.35, 5.16 ADE, the worst pre-trained row on every target).
-    Claim("pseudo_labeling", "Pre-training on VO pseudo-labels gives the worst pre-trained row on every target",
-          best_of("pretrained_vo", "pretrained_", targets=TARGETS, worst=True)),
-    # Table 3 against Table 2: the baseline's night ADE is 1.67 on nS-Singapore (1.14 overall) and
-    # 1.81 on Waymo (1.53): night is the harsh condition. A precondition of Table 3's claim.
-    Claim("harsh", f"Night is harder than day: the baseline's (bev_planner) night {ADE} exceeds its day "
-          f"{ADE} on nS-Singapore and Waymo", night_harder("bev_planner", ("nuscenes_singapore", "waymo")),
-          gate=True),
-    # Sec. 4.3: "we find SelfD to efficiently reduce error on nighttime conditions" (Table 3;
-    # Argoverse Night left out: "very few samples ... results become less meaningful").
-    Claim("harsh", "Fine-tuned SelfD lowers the night ADE and FDE of the baseline on nS-Singapore and Waymo",
-          better_on_every_target("finetuned", "bev_planner", ("ade", "fde"), "night",
-                                 ("nuscenes_singapore", "waymo"))),
-    # Appendix, Additional Iterations: "we do not find benefits from such additional iterations
-    # ... no further gains are observed after an additional fine-tuning" (Table 6).
-    Claim("iterations", f"A second iteration brings no benefit: iter2 fine-tuned is not {NO_GAIN_MARGIN:.0%} or "
-          "more better than iter1 fine-tuned on any target",
-          no_clear_gain("iter2_finetuned", "iter1_finetuned", targets=TARGETS)),
-    # Sec. 4.5 (Fig. 7, a plot without printed numbers): the results "suggest further gains can
-    # be made with larger and more diverse pre-training datasets from the web".
-    Claim("hours", f"More pseudo-labeled web video lowers the {ADE}: the most hours beat the fewest on every target",
-          more_hours_help()),
-    # Table 5 (closed loop, CARLA; ours: the embedded world's Town 1 -> Town 2, NoCrash-style).
-    # Sec. 4.2, "Closed-Loop Evaluation in CARLA": "When training SelfD using pseudo-labeled data
-    # from Town 01, we achieve a near doubling in the success rate, from 12% to 25%" (Table 5).
-    Claim("closed_loop", "SelfD (Town 1) drives better than the BEV planner: a higher Town 2 success rate",
-          better("selfd_town1", "bev_planner", "sr", "town2")),
-    # Sec. 4.2, ibid.: "We further pseudo-label and use in pre-training an unlabeled dataset from Town 2
-    # (i.e., SelfD - Town 1 & 2), showing additional gains in driving performance across metrics"
-    # (Table 5: SR 26 vs 25, RC 74.50 vs 71.84, Coll. 5.18 vs 11.51).
-    Claim("closed_loop", f"SelfD (Town 1 + 2) is at least as good as SelfD (Town 1): its Town 2 success rate is "
-          f"not lower by more than {SR_MARGIN:g} points", not_worse("selfd_town1_2", "selfd_town1")),
-    # Sec. 4.2, ibid.: "while our CIL Baseline benefits from the known fixed perspective transform
-    # assumption the BEV planner has no knowledge of camera parameters and must learn it from the
-    # data" (Table 5: CIL SR 16 vs BEV Planner 12; RC 66.88 vs 65.66). In CARLA's fixed camera the
-    # BEV planner does not beat CIL (it does on nS-Singapore, Table 1: that claim is architecture's).
-    Claim("closed_loop", f"With the suite's fixed camera the CIL baseline, given the projection, is at least as "
-          f"good as the BEV planner, which learns it: its Town 2 success rate is not lower by more than "
-          f"{SR_MARGIN:g} points", not_worse("cil_baseline", "bev_planner")),
-]
+
+
+@claims("architecture", baseline="bev_command_speed")
+def _architecture(claim) -> list[Claim]:
+    return [
+        claim(f"Image gate: the BEV planner's (bev_command_speed) source-val {ADE} is at most "
+              f"{GATE_FACTOR:g} × the blind control's (speed and command, no image)",
+              image_gate("bev_command_speed"), gate=True),
+        # Sec. 4.2: "Our proposed BEV planner with both speed and conditional command input gives the
+        # best ADE performance on nS-Singapore" (Table 1; Fig. 8's single branch, 1.21, included).
+        claim("The BEV planner with speed and command has the lowest nS-Singapore ADE of the BEV "
+              "planners", best_of("bev_command_speed", "bev_")),
+        # Sec. 4.2: "Our proposed BEV planner achieves a 1.14 ADE (a nearly 40% reduction in error
+        # compared to CIL)" (Table 1: 1.14 vs 1.86).
+        claim("The BEV planner (bev_command_speed) beats the CIL baseline on nS-Singapore",
+              better("bev_command_speed", "cil_baseline")),
+        # Fig. 8 caption: "A multi-branch projection model (c) provides the best results with 1.14 ADE
+        # on NS-Singapore in contrast to ... 1.21 ADE for (b)", the single learned branch.
+        claim("Multi-branch beats single-branch on nS-Singapore",
+              better("bev_command_speed", "bev_single_branch")),
+        # Sec. 4.2: "we find the speed measurements to be critical to BEV waypoint prediction"
+        # (Table 1: speed only 1.33, command only 4.64).
+        claim("Speed is critical: the BEV planner with speed only beats it with command only",
+              better("bev_speed", "bev_command")),
+    ]
+
+
+@claims("pseudo_labeling", baseline="bev_planner")
+def _pseudo_labeling(claim) -> list[Claim]:
+    return [
+        claim(f"Image gate: the baseline's (bev_planner) source-val {ADE} is at most "
+              f"{GATE_FACTOR:g} × the blind control's (speed and command, no image)",
+              image_gate("bev_planner"), gate=True),
+        # Sec. 4.1: the nS-Boston -> nS-Singapore split "is challenging due to the significant domain
+        # shift" (the paper prints no source-val numbers: a precondition of our runs).
+        claim("The domain shift is real: the baseline's error on every target exceeds its "
+              "error on its own source's held-out split", domain_shift("bev_planner", SOURCE, TARGETS)),
+        # Sec. 4.2: "pre-training over the pseudo-labeled YouTube data and fine-tuning on the clean
+        # dataset consistently improves ADE, FDE, and collision metrics across evaluation settings".
+        claim("Fine-tuned SelfD (what-if uniform) improves ADE, FDE and Coll. over the baseline "
+              "on every target", better_on_every_target("finetuned_whatif_uniform", "bev_planner",
+                                                        ("ade", "fde", "coll"), targets=TARGETS)),
+        # Table 2 caption: "We find uniform sampling to work best"; Sec. 4.2: "our pre-training
+        # pipeline [improves] over mixing-based approaches" (FixMatch); Table 2 marks it best.
+        claim("Fine-tuned what-if-uniform has the lowest ADE of the fine-tuned rows on every target",
+              best_of("finetuned_whatif_uniform", "finetuned_", targets=TARGETS)),
+        # Sec. 4.3: self-training without what-if "results in worse performance compared to the
+        # baseline BEV planning model, e.g., 1.18 vs. 1.14 ADE and 2.23 vs. 2.16 FDE" (nS-Singapore).
+        claim("Self-training without what-if (fine-tuned no_whatif) is worse than the baseline "
+              "on nS-Singapore ADE and FDE", better_on_every_target("bev_planner", "finetuned_no_whatif",
+                                                                   ("ade", "fde"), targets=("nuscenes_singapore",))),
+        # Sec. 4.2: a VO teacher "results in reduced performance" (Table 2: pre-trained VO 4.63,
+        # 4.35, 5.16 ADE, the worst pre-trained row on every target).
+        claim("Pre-training on VO pseudo-labels gives the worst pre-trained row on every target",
+              best_of("pretrained_vo", "pretrained_", targets=TARGETS, worst=True)),
+    ]
+
+
+@claims("harsh", baseline="bev_planner", subset="night")
+def _harsh(claim) -> list[Claim]:
+    return [
+        # Table 3 against Table 2: the baseline's night ADE is 1.67 on nS-Singapore (1.14 overall) and
+        # 1.81 on Waymo (1.53): night is the harsh condition. A precondition of Table 3's claim.
+        claim(f"Night is harder than day: the baseline's (bev_planner) night {ADE} exceeds its day "
+              f"{ADE} on nS-Singapore and Waymo", night_harder("bev_planner", ("nuscenes_singapore", "waymo")),
+              gate=True),
+        # Sec. 4.3: "we find SelfD to efficiently reduce error on nighttime conditions" (Table 3;
+        # Argoverse Night left out: "very few samples ... results become less meaningful").
+        claim("Fine-tuned SelfD lowers the night ADE and FDE of the baseline on nS-Singapore and Waymo",
+              better_on_every_target("finetuned", "bev_planner", ("ade", "fde"), "night",
+                                     ("nuscenes_singapore", "waymo"))),
+    ]
+
+
+@claims("iterations", baseline="bev_planner")
+def _iterations(claim) -> list[Claim]:
+    return [
+        # Appendix, Additional Iterations: "we do not find benefits from such additional iterations
+        # ... no further gains are observed after an additional fine-tuning" (Table 6).
+        claim(f"A second iteration brings no benefit: iter2 fine-tuned is not {NO_GAIN_MARGIN:.0%} or "
+              "more better than iter1 fine-tuned on any target",
+              no_clear_gain("iter2_finetuned", "iter1_finetuned", targets=TARGETS)),
+    ]
+
+
+@claims("hours", baseline=min)
+def _hours(claim) -> list[Claim]:
+    return [
+        # Sec. 4.5 (Fig. 7, a plot without printed numbers): the results "suggest further gains can
+        # be made with larger and more diverse pre-training datasets from the web".
+        claim(f"More pseudo-labeled web video lowers the {ADE}: the most hours beat the fewest on every target",
+              more_hours_help()),
+    ]
+
+
+@claims("closed_loop", baseline="bev_planner", metric="sr", unit="points")
+def _closed_loop(claim) -> list[Claim]:
+    return [
+        # Table 5 (closed loop, CARLA; ours: the embedded world's Town 1 -> Town 2, NoCrash-style).
+        # Sec. 4.2, "Closed-Loop Evaluation in CARLA": "When training SelfD using pseudo-labeled data
+        # from Town 01, we achieve a near doubling in the success rate, from 12% to 25%" (Table 5).
+        claim("SelfD (Town 1) drives better than the BEV planner: a higher Town 2 success rate",
+              better("selfd_town1", "bev_planner", "sr", "town2")),
+        # Sec. 4.2, ibid.: "We further pseudo-label and use in pre-training an unlabeled dataset from Town 2
+        # (i.e., SelfD - Town 1 & 2), showing additional gains in driving performance across metrics"
+        # (Table 5: SR 26 vs 25, RC 74.50 vs 71.84, Coll. 5.18 vs 11.51).
+        claim(f"SelfD (Town 1 + 2) is at least as good as SelfD (Town 1): its Town 2 success rate is "
+              f"not lower by more than {SR_MARGIN:g} points", not_worse("selfd_town1_2", "selfd_town1")),
+        # Sec. 4.2, ibid.: "while our CIL Baseline benefits from the known fixed perspective transform
+        # assumption the BEV planner has no knowledge of camera parameters and must learn it from the
+        # data" (Table 5: CIL SR 16 vs BEV Planner 12; RC 66.88 vs 65.66). In CARLA's fixed camera the
+        # BEV planner does not beat CIL (it does on nS-Singapore, Table 1: that claim is architecture's).
+        claim(f"With the suite's fixed camera the CIL baseline, given the projection, is at least as "
+              f"good as the BEV planner, which learns it: its Town 2 success rate is not lower by more than "
+              f"{SR_MARGIN:g} points", not_worse("cil_baseline", "bev_planner")),
+    ]
+
+
+CLAIMS = registered_claims()  # the claims registered above (other modules may register more)

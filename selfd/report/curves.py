@@ -1,4 +1,5 @@
-"""The hours-scaling curve (paper Fig. 7): error vs hours of pseudo-labeled web video."""
+"""The hours-scaling curve (paper Fig. 7): error vs hours of pseudo-labeled web video; the figure
+of a table whose spec says `figure: {kind: hours_curve}` (its rows: the runs' hours tags)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,15 +9,24 @@ import pandas as pd
 
 from selfd.errors import SelfdError
 from selfd.report.aggregate import runs_to_long, summarize
-from selfd.report.layouts import BY_NAME, DATASET_LABELS, METRIC_LABELS
+from selfd.report.layouts import DATASET_LABELS, METRIC_LABELS
 from selfd.report.paper import load_paper
+from selfd.report.table_conf import TableSpec, project_specs
 
 _DODGE = 0.025  # log10 units between the lines' points at one hours value: error bars side by side
+BY_HOURS = TableSpec("hours curve", row_field="hours")  # a curve's points: the runs' hours tags
 
 
-def paper_hours() -> tuple[float, float]:
-    """The hours range of the paper's Fig. 7 (paper_tables.yaml)."""
-    low, high = load_paper()[BY_NAME["hours"].paper_key]["hours"]
+def paper_hours(spec: TableSpec | None = None, paper: dict | None = None) -> tuple[float, float]:
+    """The hours range of the paper's figure (paper_tables.yaml) of the table `spec`, by default
+    the project's table whose figure is the hours curve."""
+    if spec is None:
+        spec = next((s for s in project_specs() if s.figure and s.figure.kind == "hours_curve"), BY_HOURS)
+    entry = ((load_paper() if paper is None else paper).get(spec.paper_key) or {}).get("hours")
+    if not entry:
+        raise SelfdError(f"{spec.path or spec.name}: the paper's tables give no hours range under "
+                         f"{spec.paper_key!r} (paper_tables.yaml)")
+    low, high = entry
     return float(low), float(high)
 
 
@@ -40,7 +50,7 @@ def hours_figure(runs: pd.DataFrame, metrics=("ade", "fde"), subset: str = "all"
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    stats = summarize(runs_to_long(runs, BY_NAME["hours"]))
+    stats = summarize(runs_to_long(runs, BY_HOURS))
     stats = stats[(stats["subset"] == subset) & stats["metric"].isin(metrics)]
     if stats.empty:
         raise SelfdError(f"no runs with an hours tag and {'/'.join(metrics)} metrics to plot")

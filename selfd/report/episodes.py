@@ -1,6 +1,7 @@
-"""Table 5's recorded episodes in the report: per row, the mp4 and top-down PNG of a successful
-and a failed episode (the closed_loop stage's records.json and files, logged as the cell's
-artefacts), copied from MLflow into <report>/closed_loop/ and linked from closed_loop.md.
+"""Table 5's recorded episodes in the report (a table whose spec says `episodes: true`): per row,
+the mp4 and top-down PNG of a successful and a failed episode (the closed_loop stage's
+records.json and files, logged as the cell's artefacts), copied from MLflow into
+<report>/<table>/ and linked from <table>.md.
 
 Each row shows its lowest seed's latest run. Without runs in the database (exports only), the
 files and the index fetched earlier are kept and linked again.
@@ -15,8 +16,7 @@ import pandas as pd
 from selfd.atomic import atomic_write
 from selfd.tracking import fetch_artifact
 
-FOLDER = "closed_loop"        # next to closed_loop.md
-INDEX = "records.json"        # the stage's list of recorded episodes, and ours in FOLDER
+INDEX = "records.json"        # the stage's list of recorded episodes, and ours in the table's folder
 KINDS = {"video": ".mp4", "topdown": "_topdown.png"}
 
 
@@ -27,9 +27,9 @@ def _picked(runs: pd.DataFrame) -> list[dict]:
     return runs.drop_duplicates("tags.row")[["tags.row", "seed", "run_id"]].to_dict("records")
 
 
-def fetch_records(uri: str, runs: pd.DataFrame, out: Path) -> list[dict]:
-    """Copy each row's recorded episodes into out/FOLDER and write their index there; the index."""
-    folder, found = Path(out) / FOLDER, []
+def fetch_records(uri: str, runs: pd.DataFrame, out: Path, folder: str) -> list[dict]:
+    """Copy each row's recorded episodes into out/<folder> and write their index there; the index."""
+    folder, found = Path(out) / folder, []
     for run in _picked(runs) if not runs.empty else []:
         row, run_id = run["tags.row"], run["run_id"]
         if (index := fetch_artifact(uri, run_id, INDEX, folder / f".{row}-{INDEX}")) is None:
@@ -45,7 +45,7 @@ def fetch_records(uri: str, runs: pd.DataFrame, out: Path) -> list[dict]:
     return found
 
 
-def records_section(records: list[dict]) -> str:
+def records_section(records: list[dict], folder: str) -> str:
     """Markdown: a line per recorded episode with links to its mp4 and top-down PNG."""
     if not records:
         return ""
@@ -57,15 +57,15 @@ def records_section(records: list[dict]) -> str:
     for r in records:
         rc = f"{r['route_completion']:.0f} %" if "route_completion" in r else ""
         lines.append(f"| {r['row']} | {r['kind']}: route {r['route']:02d}, {r['weather']}, seed {r['seed']} | "
-                     f"{r['outcome']} | {rc} | [mp4]({FOLDER}/{r['video']}) | [png]({FOLDER}/{r['topdown']}) |")
+                     f"{r['outcome']} | {rc} | [mp4]({folder}/{r['video']}) | [png]({folder}/{r['topdown']}) |")
     return "\n".join(lines) + "\n"
 
 
-def closed_loop_records(uri: str, runs: pd.DataFrame, db_ids: set[str], out: Path) -> str:
-    """The recorded-episodes section of closed_loop.md: fetched from the database's runs, else
-    the index fetched by an earlier build."""
-    records = fetch_records(uri, runs[runs["run_id"].isin(db_ids)], out) if not runs.empty else []
-    kept = Path(out) / FOLDER / INDEX
+def closed_loop_records(uri: str, runs: pd.DataFrame, db_ids: set[str], out: Path, folder: str) -> str:
+    """The recorded-episodes section of a table's page (its files in out/<folder>): fetched from
+    the database's runs, else the index fetched by an earlier build."""
+    records = fetch_records(uri, runs[runs["run_id"].isin(db_ids)], out, folder) if not runs.empty else []
+    kept = Path(out) / folder / INDEX
     if not records and kept.is_file():
         records = json.loads(kept.read_text())
-    return records_section(records)
+    return records_section(records, folder)

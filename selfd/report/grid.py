@@ -6,7 +6,8 @@ from dataclasses import dataclass, field
 
 import pandas as pd
 
-from selfd.report.layouts import METRIC_ORDER, Layout, better_sign
+from selfd.report.layouts import METRIC_ORDER, better_sign
+from selfd.report.table_conf import TableSpec
 
 
 @dataclass
@@ -56,13 +57,13 @@ def choose_columns(declared: list, paper: pd.DataFrame, stats: pd.DataFrame) -> 
     return sorted((c for c in _columns_of(stats) if c[1] == "all"), key=_column_order)
 
 
-def build_grid(layout: Layout, stats: pd.DataFrame, paper: pd.DataFrame, rows: list, columns: list) -> Grid:
+def build_grid(spec: TableSpec, stats: pd.DataFrame, paper: pd.DataFrame, rows: list, columns: list) -> Grid:
     """Rows: `rows` (the order of the config and the paper), then ours not among them."""
-    row_order = sorted(stats["row"].unique()) if layout.row_field == "hours" else rows
+    row_order = sorted(stats["row"].unique()) if spec.row_field == "hours" else rows
     grid = Grid(rows=_ordered(list(stats["row"]), row_order), columns=columns)
     for r in paper.itertuples():
         grid.paper[(r.row, (r.target, r.subset, r.metric))] = r.value
     for s in stats.itertuples():
         grid.ours[(s.row, (s.target, s.subset, s.metric))] = (s.mean, s.std, int(s.n))
-    grid.best = set() if layout.counts else mark_best(grid)
+    grid.best = set() if spec.counts else mark_best(grid)
     return grid

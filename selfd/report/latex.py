@@ -10,8 +10,9 @@ import unicodedata
 import pandas as pd
 
 from selfd.report.grid import Grid
-from selfd.report.layouts import DATASET_LABELS, METRIC_LABELS, Layout, row_label
+from selfd.report.layouts import DATASET_LABELS, METRIC_LABELS, row_label
 from selfd.report.render import LATEX, flag_frame, our_text, paper_text, seed_text, tex_escape
+from selfd.report.table_conf import TableSpec
 
 NEEDS = "% needs \\usepackage{booktabs} (rules) and \\usepackage{graphicx} (\\resizebox: wide tables shrink to the line)\n"
 _UNICODE_TEX = {"\u00b1": r"$\pm$", "\u00b7": ",", "\u2013": "--", "\u2014": "---", "\u00d7": r"$\times$",
@@ -103,14 +104,14 @@ def setting_note(profile: str, data: str, runs: pd.DataFrame) -> str:
             f"seeds {seed_text(runs)}; {len(runs)} runs{paper}.")
 
 
-def _body(grid: Grid, layout: Layout, flags: pd.DataFrame, with_ours: bool) -> list[str]:
+def _body(grid: Grid, spec: TableSpec, flags: pd.DataFrame, with_ours: bool) -> list[str]:
     """A line per row; with ours, the paper's numbers (where it has any) on a small line below,
     so that a column is one number wide (a cell "ours (paper)" made tables twice a page wide)."""
     lines, descriptors = [], flag_frame(grid, flags, LATEX).values.tolist()
     for row, described in zip(grid.rows, descriptors):
-        paper = [paper_text(grid, row, c, layout, LATEX) for c in grid.columns]
-        ours = [our_text(grid, row, c, layout, LATEX) for c in grid.columns] if with_ours else paper
-        name = row_label(row, layout).split(" (")[0]  # "Blind (speed + command ...)": the note's job, too wide
+        paper = [paper_text(grid, row, c, spec, LATEX) for c in grid.columns]
+        ours = [our_text(grid, row, c, spec, LATEX) for c in grid.columns] if with_ours else paper
+        name = row_label(row, spec).split(" (")[0]  # "Blind (speed + command ...)": the note's job, too wide
         lines.append(" & ".join([tex_text(name), *map(str, described), *ours]) + r" \\")
         if with_ours and any((row, c) in grid.paper for c in grid.columns):
             small = [f"{{\\footnotesize ({p})}}" if p != LATEX.dash else "" for p in paper]
@@ -118,24 +119,24 @@ def _body(grid: Grid, layout: Layout, flags: pd.DataFrame, with_ours: bool) -> l
     return lines
 
 
-def caption(title: str, layout: Layout) -> str:
+def caption(title: str, spec: TableSpec) -> str:
     """The caption of a table with our runs: its title and how to read a cell, nothing else."""
-    ours = "counted from the prepared data" if layout.counts else "mean \u00b1 std over seeds, best in bold"
+    ours = "counted from the prepared data" if spec.counts else "mean \u00b1 std over seeds, best in bold"
     return f"{title}. Ours: {ours}; the paper's numbers below each row."
 
 
-def latex_table(grid: Grid, layout: Layout, flags: pd.DataFrame, caption: str, label: str,
+def latex_table(grid: Grid, spec: TableSpec, flags: pd.DataFrame, caption: str, label: str,
                 note: str | None = None, with_ours: bool = True) -> str:
     """One table environment: flag columns (Table 1's Command / Speed) centred left of the
     numbers, a dataset header over each target's metrics, wide tables shrunk to the line."""
     names = flag_frame(grid, flags, LATEX).columns
-    groups = [""] * len(names) + [_group(c, layout.counts) for c in grid.columns]
+    groups = [""] * len(names) + [_group(c, spec.counts) for c in grid.columns]
     metrics = [str(c) for c in names] + [tex_text(METRIC_LABELS.get(c[2], c[2])) for c in grid.columns]
-    spec = "l" + "c" * len(names) + "r" * len(grid.columns)
+    tabular = "l" + "c" * len(names) + "r" * len(grid.columns)
     lines = [r"\begin{table}[ht]", r"\centering", f"\\caption{{{tex_text(caption)}}}", f"\\label{{{label}}}",
              r"\resizebox{\ifdim\width>\linewidth\linewidth\else\width\fi}{!}{%",
-             f"\\begin{{tabular}}{{@{{}}{spec}@{{}}}}", r"\toprule", *header(groups, metrics), r"\midrule",
-             *_body(grid, layout, flags, with_ours), r"\bottomrule", r"\end{tabular}}"]
+             f"\\begin{{tabular}}{{@{{}}{tabular}@{{}}}}", r"\toprule", *header(groups, metrics), r"\midrule",
+             *_body(grid, spec, flags, with_ours), r"\bottomrule", r"\end{tabular}}"]
     if note:
         lines += [r"\par\smallskip", f"{{\\footnotesize {tex_text(note)}\\par}}"]
     lines.append(r"\end{table}")

@@ -1,4 +1,6 @@
-"""What each report table is: its paper table, how runs map to its rows, metric conventions.
+"""The report's conventions: dataset and metric names, which way a metric is better, how a
+column and a row are labelled. What each table is (its rows, columns, paper table, figure) is
+its own conf/table/<name>.yaml, read into a TableSpec (selfd/report/table_conf.py).
 
 A report table is a grid: rows are the table's rows (the `row` tag of the runs; the dataset
 for Table 7; the `hours` tag for the hours curve), columns are (target, subset, metric) from
@@ -6,32 +8,24 @@ the metric names `<target>/<subset>/<metric>` the runs log.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from selfd.report.table_conf import TableSpec
 
 
-@dataclass(frozen=True)
-class Layout:
-    name: str                 # conf/table/<name>.yaml; MLflow experiment selfd/<name>
-    label: str                # the paper's numbering
-    paper_key: str            # key in paper_tables.yaml
-    target: str = ""          # the target of paper rows that give numbers without one
-    row_field: str = "row"    # which run field makes the rows: row | target | hours
-    counts: bool = False      # numbers are counts: all logged metrics, no "best"
-    title: str = ""           # where the paper has no table to take a title from
+def __getattr__(name: str):
+    """LAYOUTS (the project's tables, in report order), BY_NAME (by name) and Layout (= TableSpec):
+    the names this module had when it listed the tables itself."""
+    from selfd.report import table_conf
+    if name == "LAYOUTS":
+        return table_conf.project_specs()
+    if name == "BY_NAME":
+        return {spec.name: spec for spec in table_conf.project_specs()}
+    if name == "Layout":
+        return table_conf.TableSpec
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-
-LAYOUTS = [
-    Layout("architecture", "Table 1", "architecture", target="nuscenes_singapore"),
-    Layout("pseudo_labeling", "Table 2", "pseudo_labeling"),
-    Layout("harsh", "Table 3", "harsh"),
-    Layout("initial_dataset", "Tables 4 and 8", "initial_dataset"),
-    Layout("closed_loop", "Table 5", "closed_loop", target="town2"),
-    Layout("iterations", "Table 6", "iterations"),
-    Layout("harsh_statistics", "Table 7", "harsh_statistics", row_field="target", counts=True),
-    Layout("hours", "Figure 7", "hours_scaling", row_field="hours",
-           title="Error vs Hours of Pseudo-Labeled Web Video"),
-]
-BY_NAME = {layout.name: layout for layout in LAYOUTS}
 
 DATASETS = ("nuscenes_boston", "nuscenes_singapore", "argoverse", "waymo")
 DATASET_LABELS = {"nuscenes_boston": "nS-Boston", "nuscenes_singapore": "nS-Singapore",
@@ -73,9 +67,9 @@ def column_label(column: tuple[str, str, str], counts: bool = False) -> str:
     return " ".join(p for p in parts if p)
 
 
-def row_label(value, layout: Layout) -> str:
-    if layout.row_field == "hours":
+def row_label(value, spec: TableSpec) -> str:
+    if spec.row_field == "hours":
         return f"{float(value):g} h"
-    if layout.row_field == "target":
+    if spec.row_field == "target":
         return DATASET_LABELS.get(value, value)
     return ROW_LABELS.get(str(value), str(value))

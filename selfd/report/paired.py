@@ -15,7 +15,8 @@ import pandas as pd
 
 from selfd.report import intervals
 from selfd.report.aggregate import runs_to_long
-from selfd.report.layouts import Layout, column_label
+from selfd.report.layouts import column_label
+from selfd.report.table_conf import TableSpec
 
 MIN_SCENES = 10  # fewer scenes than this: a bootstrap over them is overconfident; use the seeds
 
@@ -29,9 +30,9 @@ class TableData:
     scenes: dict = field(default_factory=dict)
 
 
-def table_data(layout: Layout, stats: pd.DataFrame, runs: pd.DataFrame) -> TableData:
+def table_data(spec: TableSpec, stats: pd.DataFrame, runs: pd.DataFrame) -> TableData:
     scenes = runs["scenes"] if "scenes" in runs else [None] * len(runs)
-    return TableData(stats, runs_to_long(runs, layout),
+    return TableData(stats, runs_to_long(runs, spec),
                      {r: s for r, s in zip(runs["run_id"], scenes) if isinstance(s, dict)})
 
 

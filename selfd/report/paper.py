@@ -7,7 +7,8 @@ import pandas as pd
 import yaml
 
 from selfd.errors import SelfdError
-from selfd.report.layouts import Layout, split_column
+from selfd.report.layouts import split_column
+from selfd.report.table_conf import TableSpec
 
 PAPER_FILE = Path(__file__).with_name("paper_tables.yaml")
 CELL_COLUMNS = ["row", "target", "subset", "metric", "value"]
@@ -24,7 +25,7 @@ def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def _row_cells(row: str, entry: dict, layout: Layout) -> list[tuple]:
+def _row_cells(row: str, entry: dict, spec: TableSpec) -> list[tuple]:
     """One paper row -> (row, target, subset, metric, value) tuples."""
     cells = []
     for key, value in entry.items():
@@ -32,7 +33,7 @@ def _row_cells(row: str, entry: dict, layout: Layout) -> list[tuple]:
             target, subset = split_column(key)
             cells += [(row, target, subset, m, float(v)) for m, v in value.items() if _is_number(v)]
         elif _is_number(value):      # numbers of the row itself (rows that are datasets: no target)
-            target = "" if layout.row_field == "target" else layout.target
+            target = "" if spec.row_field == "target" else spec.target
             cells.append((row, target, "all", key, float(value)))
     return cells
 
@@ -45,30 +46,31 @@ def _rows(table: dict) -> dict[str, dict]:
     return table.get("rows") or {}
 
 
-def paper_cells(layout: Layout, paper: dict) -> pd.DataFrame:
+def paper_cells(spec: TableSpec, paper: dict) -> pd.DataFrame:
     """The paper's numbers of one table as rows (row, target, subset, metric, value)."""
-    table = paper.get(layout.paper_key) or {}
-    cells = [c for row, entry in _rows(table).items() for c in _row_cells(row, entry, layout)]
+    table = paper.get(spec.paper_key) or {}
+    cells = [c for row, entry in _rows(table).items() for c in _row_cells(row, entry, spec)]
     return pd.DataFrame(cells, columns=CELL_COLUMNS)
 
 
-def paper_rows(layout: Layout, paper: dict) -> list[str]:
+def paper_rows(spec: TableSpec, paper: dict) -> list[str]:
     """The paper's row order."""
-    return list(_rows(paper.get(layout.paper_key) or {}))
+    return list(_rows(paper.get(spec.paper_key) or {}))
 
 
-def paper_flags(layout: Layout, paper: dict) -> pd.DataFrame:
+def paper_flags(spec: TableSpec, paper: dict) -> pd.DataFrame:
     """Boolean row descriptors (Table 1's Command / Speed) as yes/no columns, by row."""
-    rows = _rows(paper.get(layout.paper_key) or {})
+    rows = _rows(paper.get(spec.paper_key) or {})
     flags = {row: {k.capitalize(): "yes" if v else "no" for k, v in entry.items() if isinstance(v, bool)}
              for row, entry in rows.items()}
     return pd.DataFrame.from_dict(flags, orient="index") if any(flags.values()) else pd.DataFrame()
 
 
-def paper_title(layout: Layout, paper: dict) -> str:
-    table = paper.get(layout.paper_key) or {}
-    return layout.title or table.get("title") or layout.name.replace("_", " ").capitalize()
+def paper_title(spec: TableSpec, paper: dict) -> str:
+    """The paper's title of the table, else the table's own, else its name."""
+    table = paper.get(spec.paper_key) or {}
+    return table.get("title") or spec.title or spec.name.replace("_", " ").capitalize()
 
 
-def paper_note(layout: Layout, paper: dict) -> str:
-    return (paper.get(layout.paper_key) or {}).get("note", "")
+def paper_note(spec: TableSpec, paper: dict) -> str:
+    return (paper.get(spec.paper_key) or {}).get("note", "")

@@ -9,7 +9,8 @@ from typing import Callable
 import pandas as pd
 
 from selfd.report.grid import Grid
-from selfd.report.layouts import Layout, column_label, row_label
+from selfd.report.layouts import column_label, row_label
+from selfd.report.table_conf import CLOSED_LOOP_KNOBS, TableSpec
 
 # the params that say how far a run is scaled down (the profile's knobs)
 _SETTING_KEY = re.compile(r"(.*\.)?(image_size|backbone|scale|epochs|batch_size|web_hours|samples(\.\w+)?)")
@@ -51,13 +52,13 @@ def ours_text(stat, metric: str, counts: bool, style: Style, best: bool) -> str:
     return style.bold(text) if best else text
 
 
-def paper_text(grid: Grid, row, column, layout: Layout, style: Style) -> str:
+def paper_text(grid: Grid, row, column, spec: TableSpec, style: Style) -> str:
     paper = grid.paper.get((row, column))
-    return style.dash if paper is None else number(paper, column[2], layout.counts)
+    return style.dash if paper is None else number(paper, column[2], spec.counts)
 
 
-def our_text(grid: Grid, row, column, layout: Layout, style: Style) -> str:
-    return ours_text(grid.ours.get((row, column)), column[2], layout.counts, style, (row, column) in grid.best)
+def our_text(grid: Grid, row, column, spec: TableSpec, style: Style) -> str:
+    return ours_text(grid.ours.get((row, column)), column[2], spec.counts, style, (row, column) in grid.best)
 
 
 def flag_frame(grid: Grid, flags: pd.DataFrame, style: Style) -> pd.DataFrame:
@@ -67,16 +68,16 @@ def flag_frame(grid: Grid, flags: pd.DataFrame, style: Style) -> pd.DataFrame:
     return flags.reindex(list(grid.rows)).fillna(style.dash).reset_index(drop=True).rename(columns=style.escape)
 
 
-def grid_frame(grid: Grid, layout: Layout, flags: pd.DataFrame, style: Style, with_ours=True) -> pd.DataFrame:
+def grid_frame(grid: Grid, spec: TableSpec, flags: pd.DataFrame, style: Style, with_ours=True) -> pd.DataFrame:
     """Cells "ours (paper)"; with_ours=False gives the paper's numbers alone."""
     table = {}
     for column in grid.columns:
-        cells = [paper_text(grid, row, column, layout, style) for row in grid.rows]
+        cells = [paper_text(grid, row, column, spec, style) for row in grid.rows]
         if with_ours:
-            cells = [f"{our_text(grid, row, column, layout, style)} ({p})" for row, p in zip(grid.rows, cells)]
-        table[style.escape(column_label(column, layout.counts) + ("" if with_ours else " (paper)"))] = cells
+            cells = [f"{our_text(grid, row, column, spec, style)} ({p})" for row, p in zip(grid.rows, cells)]
+        table[style.escape(column_label(column, spec.counts) + ("" if with_ours else " (paper)"))] = cells
     frame = pd.concat([flag_frame(grid, flags, style), pd.DataFrame(table)], axis=1)
-    frame.index = [style.escape(row_label(r, layout)) for r in grid.rows]
+    frame.index = [style.escape(row_label(r, spec)) for r in grid.rows]
     frame.index.name = "row"
     return frame
 
@@ -91,14 +92,14 @@ def header_line(profile: str, data: str, runs: pd.DataFrame) -> str:
     return f"profile {profile} · data {data} · seeds {seed_text(runs)} · runs {len(runs)}"
 
 
-def setting_details(runs: pd.DataFrame) -> str:
+def setting_details(runs: pd.DataFrame, skip: tuple[str, ...] = CLOSED_LOOP_KNOBS) -> str:
     """The scale params of these runs, e.g. "profile.backbone=resnet18, profile.epochs=8";
-    the profile's own keys when the runs have them."""
+    the profile's own keys when the runs have them, less those under a prefix in `skip` (the
+    table's setting_skip: the closed-loop knobs mean nothing to an open-loop table)."""
     keys = [c[len("params."):] for c in sorted(runs.columns) if c.startswith("params.")]
     keys = [k for k in keys if _SETTING_KEY.fullmatch(k)]
     keys = [k for k in keys if k.startswith("profile.")] or keys
-    closed_loop = "tags.table" in runs and (runs["tags.table"] == "closed_loop").all()
-    keys = [k for k in keys if ("closed_loop." in k) == closed_loop or not k.startswith("profile.closed_loop")]
+    keys = [k for k in keys if not k.startswith(tuple(skip))]
     found = []
     for key in keys[:10]:
         values = sorted(map(str, runs[f"params.{key}"].dropna().unique()))
@@ -106,11 +107,12 @@ def setting_details(runs: pd.DataFrame) -> str:
     return ", ".join(found)
 
 
-def setting_notes(profile: str, data: str, runs: pd.DataFrame) -> list[str]:
+def setting_notes(profile: str, data: str, runs: pd.DataFrame,
+                  skip: tuple[str, ...] = CLOSED_LOOP_KNOBS) -> list[str]:
     """Warnings that keep our numbers from being mistaken for the paper's."""
     notes = []
     if profile != "paper":
-        details = setting_details(runs)
+        details = setting_details(runs, skip)
         notes.append(f"Scaled-down setting: profile {profile}{f' ({details})' if details else ''}. "
                      "Image size, backbone and sample counts are smaller than the paper's "
                      f"({PAPER_SETTING}); these numbers must not be mistaken for the paper's.")
@@ -137,8 +139,8 @@ def real_roots(runs: pd.DataFrame) -> str:
     return ", ".join(f"{name}={'|'.join(values)}" for name, values in found.items())
 
 
-def legend(layout: Layout) -> str:
-    if layout.counts:
+def legend(spec: TableSpec) -> str:
+    if spec.counts:
         return "Each cell: ours (paper), counted from the prepared data."
     return ("Each cell: ours (paper). Ours: mean ± std over seeds (std only with more than one seed); "
             "best of ours per column in bold: lower is better for ADE, FDE (m) and Coll. (%), "

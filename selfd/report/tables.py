@@ -9,14 +9,13 @@ from selfd.report import paper as paper_tables
 from selfd.report.aggregate import REPORT_ROW, group_runs, groups, runs_to_long, summarize
 from selfd.report.grid import build_grid, choose_columns
 from selfd.report.latex import NEEDS, caption, comment, latex_table, setting_note, tex_text
-from selfd.report.layouts import Layout
 from selfd.report.render import MARKDOWN, grid_frame, header_line, legend, setting_notes
-from selfd.report.table_conf import declared_columns, declared_rows
+from selfd.report.table_conf import TableSpec
 
 
 @dataclass
 class TableReport:
-    layout: Layout
+    spec: TableSpec
     title: str
     markdown: str
     latex: str
@@ -26,14 +25,14 @@ class TableReport:
                                                     # (column report_row: the row shown)
 
 
-def _axes(layout: Layout, paper: dict, conf: dict, stats: pd.DataFrame):
+def _axes(spec: TableSpec, paper: dict, stats: pd.DataFrame):
     """The paper's cells and flags, and the grid's row order and columns."""
-    cells = paper_tables.paper_cells(layout, paper)
-    rows = declared_rows(conf) + paper_tables.paper_rows(layout, paper)
-    if layout.row_field == "hours":  # rows are hours values, sorted; named rows do not apply
+    cells = paper_tables.paper_cells(spec, paper)
+    rows = list(spec.rows) + paper_tables.paper_rows(spec, paper)
+    if spec.row_field == "hours":  # rows are hours values, sorted; named rows do not apply
         rows = []
-    columns = choose_columns(declared_columns(conf, layout), cells, stats)
-    return cells, paper_tables.paper_flags(layout, paper), rows, columns
+    columns = choose_columns(list(spec.columns), cells, stats)
+    return cells, paper_tables.paper_flags(spec, paper), rows, columns
 
 
 def _with_variants(rows: list, runs: pd.DataFrame) -> list:
@@ -50,63 +49,66 @@ def _markdown(frame: pd.DataFrame) -> str:
     return frame.to_markdown(disable_numparse=True)  # keep our "1.50", tabulate would print 1.5
 
 
-def _group_section(layout: Layout, paper: dict, conf: dict, runs: pd.DataFrame, profile: str, data: str,
+def _group_section(spec: TableSpec, paper: dict, runs: pd.DataFrame, profile: str, data: str,
                    variants: list[str]):
     """Markdown section, LaTeX table and stats of one (profile, data) group."""
-    stats = summarize(runs_to_long(runs, layout)).drop(columns=["profile", "data"])
-    cells, flags, rows, columns = _axes(layout, paper, conf, stats)
-    grid = build_grid(layout, stats, cells, _with_variants(rows, runs), columns)
+    stats = summarize(runs_to_long(runs, spec)).drop(columns=["profile", "data"])
+    cells, flags, rows, columns = _axes(spec, paper, stats)
+    grid = build_grid(spec, stats, cells, _with_variants(rows, runs), columns)
     header = header_line(profile, data, runs)
-    notes = setting_notes(profile, data, runs)
+    notes = setting_notes(profile, data, runs, spec.setting_skip)
     md = [f"## profile {profile} · data {data}", "", f"**{header}**", ""]
     for note in notes + variants:
         md += [f"> **Note.** {note}", ""]
-    md += [legend(layout), "", _markdown(grid_frame(grid, layout, flags, MARKDOWN)), ""]
-    title = paper_tables.paper_title(layout, paper)
+    md += [legend(spec), "", _markdown(grid_frame(grid, spec, flags, MARKDOWN)), ""]
+    title = paper_tables.paper_title(spec, paper)
     tex = "".join(comment(v) for v in variants)
-    tex += latex_table(grid, layout, flags, caption(title, layout), f"tab:{layout.name}-{profile}-{data}",
+    tex += latex_table(grid, spec, flags, caption(title, spec), f"tab:{spec.name}-{profile}-{data}",
                        setting_note(profile, data, runs))
     return "\n".join(md), tex, stats
 
 
-def _no_runs(layout: Layout, paper: dict, conf: dict) -> tuple[str, str]:
+def _no_runs(spec: TableSpec, paper: dict) -> tuple[str, str]:
     empty = summarize(pd.DataFrame())
-    cells, flags, rows, columns = _axes(layout, paper, conf, empty)
-    command = f"python -m selfd.sweep +table={layout.name}"
+    cells, flags, rows, columns = _axes(spec, paper, empty)
+    command = f"python -m selfd.sweep +table={spec.name}"
     md = [f"**No runs yet.** Run `{command}`, then `make report`.", ""]
-    tex = comment(f"{layout.label}: no runs yet ({command})")
-    note = paper_tables.paper_note(layout, paper)
+    tex = comment(f"{spec.label}: no runs yet ({command})")
+    note = paper_tables.paper_note(spec, paper)
     md += [f"Paper: {note}", ""] if note else []
     if not cells.empty:
-        grid = build_grid(layout, empty, cells, rows, columns)
+        grid = build_grid(spec, empty, cells, rows, columns)
         md += ["The paper's numbers, for reference:", "",
-               _markdown(grid_frame(grid, layout, flags, MARKDOWN, with_ours=False)), ""]
-        title = paper_tables.paper_title(layout, paper)
-        tex += latex_table(grid, layout, flags, f"{title}. No runs yet: the paper's numbers only.",
-                           f"tab:{layout.name}", with_ours=False)
+               _markdown(grid_frame(grid, spec, flags, MARKDOWN, with_ours=False)), ""]
+        title = paper_tables.paper_title(spec, paper)
+        tex += latex_table(grid, spec, flags, f"{title}. No runs yet: the paper's numbers only.",
+                           f"tab:{spec.name}", with_ours=False)
     else:
-        tex += f"\\paragraph{{{tex_text(layout.label)}}} No runs yet.\n"
+        tex += f"\\paragraph{{{tex_text(spec.label)}}} No runs yet.\n"
     return "\n".join(md), tex
 
 
-def table_report(layout: Layout, paper: dict, conf: dict, runs: pd.DataFrame,
+def table_report(spec: TableSpec, paper: dict, conf: dict | None = None, runs: pd.DataFrame | None = None,
                  figure: str | None = None) -> TableReport:
-    """The report of one table; `figure` (a file name next to it) is embedded when given."""
-    title = paper_tables.paper_title(layout, paper)
-    head = [f"# {layout.label}: {title}", "",
-            f"Experiment `selfd/{layout.name}` (`python -m selfd.sweep +table={layout.name}`).", ""]
-    banner = comment(f"{layout.label}: {title}. Written by python -m selfd.report.") + NEEDS
-    report = TableReport(layout, title, "", banner)
+    """The report of one table; `figure` (a file name next to it) is embedded when given.
+    `conf`: another config of the table whose rows and columns to show (default: the spec's)."""
+    spec = spec if conf is None else spec.with_conf(conf)
+    runs = pd.DataFrame() if runs is None else runs
+    title = paper_tables.paper_title(spec, paper)
+    head = [f"# {spec.label}: {title}", "",
+            f"Experiment `selfd/{spec.name}` (`python -m selfd.sweep +table={spec.name}`).", ""]
+    banner = comment(f"{spec.label}: {title}. Written by python -m selfd.report.") + NEEDS
+    report = TableReport(spec, title, "", banner)
     if runs.empty:
-        md, tex = _no_runs(layout, paper, conf)
+        md, tex = _no_runs(spec, paper)
         report.markdown, report.latex = "\n".join(head + [md]), report.latex + tex
         return report
     if figure:
         head += [f"![{title}]({figure})", ""]
     sections, tables = [], []
     for profile, data in groups(runs):
-        chosen, variants = group_runs(runs, profile, data, layout)
-        md, tex, stats = _group_section(layout, paper, conf, chosen, profile, data, variants)
+        chosen, variants = group_runs(runs, profile, data, spec)
+        md, tex, stats = _group_section(spec, paper, chosen, profile, data, variants)
         sections.append(md)
         tables.append(tex)
         report.stats[(profile, data)] = stats

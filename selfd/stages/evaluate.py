@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from selfd.core.input_size import check_input_size
 from selfd.data.dataset import SampleDataset
 from selfd.data.schema import META_COLUMNS
 from selfd.data.store import Store
@@ -31,10 +32,7 @@ def score_planner(model: torch.nn.Module, store: Store, subsets: dict[str, str],
     """ADE / FDE / collision rate of `model` on every labelled sample of `store`, per subset,
     and per subset and scene (selfd.evaluate.metrics.open_loop_tables)."""
     ctx = ctx or StageContext()
-    size = tuple(model.cfg.image_size)
-    if (store.width, store.height) != size:
-        raise SelfdError(f"{store.path}: frames are {store.width}x{store.height} but the planner was "
-                         f"trained on {size[0]}x{size[1]} (evaluate at the profile it was trained at)")
+    check_input_size(store, model)
     rows = np.flatnonzero(store.labelled)
     if not len(rows):
         raise SelfdError(f"{store.path}: no labelled samples to evaluate on")

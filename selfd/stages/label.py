@@ -1,8 +1,9 @@
 """label: pseudo-labels of an unlabelled store by a teacher (or by VO), paper Sec. 3.4.
 
 Config: {"labeler": LabelerConfig fields, `vo` nested}. Inputs: "frames" (a prepare entry of
-unlabelled frames), "teacher" (a train entry; not for the `vo` labeler), optional "prior" (the
-labelled source's prepare entry, for `whatif_prior`). Output: labels/ (a pseudo-labelled set,
+unlabelled frames) and what the registered labeler declares it needs (selfd/labelers/registry.py):
+"teacher" (a train entry) when it needs_teacher, "prior" (the labelled source's prepare entry)
+when it needs_prior. Output: labels/ (a pseudo-labelled set,
 selfd/data/pseudo.py), metrics.json {"all": {kept_fraction, labels, frames, frames_per_s}}
 and whatif.png (Fig. 3: a few frames with their queries' plans on BEV axes).
 """

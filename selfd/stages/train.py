@@ -25,18 +25,18 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from selfd.core.input_size import check_input_size
 from selfd.data.dataset import SampleDataset
 from selfd.data.pseudo import PseudoLabelDataset
-from selfd.data.store import Store
 from selfd.errors import SelfdError
 from selfd.evaluate.suites import SUITES, get_suite
 from selfd.models import Planner, PlannerConfig, build_planner
 from selfd.stages.prepare import open_store
 from selfd.stages.registry import StageContext, stage
 from selfd.train.augment import AugmentConfig
-from selfd.train.checkpoint import load_checkpoint, load_model_weights
+from selfd.train.checkpoint import FINAL, LAST, load_checkpoint, load_model_weights
 from selfd.train.fixmatch import FixMatchConfig, FixMatchDataset, fixmatch_loss
-from selfd.train.loop import FINAL, LAST, TrainConfig, train
+from selfd.train.loop import TrainConfig, train
 from selfd.train.losses import LossConfig, planner_loss
 from selfd.world.camera import Camera
 from selfd.world.presets import get_preset
@@ -94,27 +94,21 @@ def weights_digest(folder: Path) -> str:
     return state_digest(state.get("model", state))
 
 
-def _check_size(store: Store, pcfg: PlannerConfig) -> None:
-    if (store.width, store.height) != tuple(pcfg.image_size):
-        raise SelfdError(f"{store.path}: frames are {store.width}x{store.height} but the planner "
-                         f"takes {pcfg.image_size[0]}x{pcfg.image_size[1]}")
-
-
 def training_data(config: dict, inputs: dict[str, Path], tcfg: TrainConfig, pcfg: PlannerConfig):
     """(dataset, train config, loss function, loss config) for the inputs' kind of training."""
     loss = LossConfig(**config["loss"])
     if "labels" in inputs:
         frames = open_store(inputs["frames"])
-        _check_size(frames, pcfg)
+        check_input_size(frames, pcfg)
         data = PseudoLabelDataset(frames, Path(inputs["labels"]) / LABELS)
         steps = math.ceil(tcfg.epochs * len(np.unique(data.labels.frames)) / tcfg.batch_size)
         steps = steps if tcfg.max_steps is None else min(steps, tcfg.max_steps)
         return data, dataclasses.replace(tcfg, max_steps=steps), planner_loss, loss
     store = open_store(inputs["data"])
-    _check_size(store, pcfg)
+    check_input_size(store, pcfg)
     if "fixmatch" in config:
         web = open_store(inputs["unlabelled"])
-        _check_size(web, pcfg)
+        check_input_size(web, pcfg)
         fm = FixMatchConfig(**config["fixmatch"], supervised=loss)
         return FixMatchDataset(store, web, fm), tcfg, fixmatch_loss, fm
     rows = np.flatnonzero(store.labelled)

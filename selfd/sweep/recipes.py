@@ -12,6 +12,7 @@ blind: the control that sees no image (selfd/stages/blind.py), fit on the source
 from __future__ import annotations
 
 from selfd.errors import SelfdError
+from selfd.labelers.registry import get_labeler
 from selfd.stages import Node
 from selfd.stages.label import FIGURE
 from selfd.sweep.build import CellPlan, evaluate_targets, prepare_node, source_node, train_node
@@ -23,12 +24,16 @@ BLIND = {"degree": 1, "samples_per_term": 10}
 
 
 def label_node(cfg: dict, frames: Node, teacher: Node | None, source: Node, label: str) -> Node:
-    """cfg's labeler on `frames` with `teacher` (the vo labeler needs none; whatif_prior reads the source)."""
+    """cfg's labeler on `frames`, given what the registered labeler declares it needs
+    (selfd/labelers/registry.py): `teacher` when it needs_teacher, `source` when it needs_prior."""
     labeler = dict(cfg["labeler"]) | {"seed": cfg["seed"]}
+    kind = get_labeler(labeler["name"])
     inputs = {"frames": frames.ref}
-    if labeler["name"] != "vo":
+    if kind.needs_teacher:
+        if teacher is None:
+            raise SelfdError(f"labeler {kind.name} needs a teacher, and this recipe gives none")
         inputs["teacher"] = teacher.ref
-    if labeler["name"] == "whatif_prior":
+    if kind.needs_prior:
         inputs["prior"] = source.ref
     return Node("label", {"labeler": labeler}, inputs, label=label)
 
@@ -54,7 +59,7 @@ def selfd_student(plan: CellPlan, cfg: dict, source: Node, frames: Node, name: s
         teacher = plan.add(f"finetune.{i}", train_node(cfg, source, f"fine-tune {name} iteration {i}",
                                                        init=pretrained))
         plan.metrics[f"label{i}"] = labels
-    if cfg["labeler"]["name"] != "vo":
+    if get_labeler(cfg["labeler"]["name"]).whatifs:  # the figure shows each frame's what-if plans
         plan.artifacts.append((labels, FIGURE))
     return pretrained if student == "pretrained" else teacher
 

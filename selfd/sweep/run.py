@@ -20,6 +20,7 @@ from selfd.stages import Cache, Node, StageContext
 from selfd.sweep.cell_log import CellLogger
 from selfd.sweep.cells import Cell
 from selfd.sweep.executors import OnDone, describe, make_executor, schedule
+from selfd.tracking.reader import experiment_name
 
 log = logging.getLogger(__name__)  # under the Hydra app: the console and outputs/.../sweep.log
 # A stage's rough cost in evaluates, for the bar's length and so its ETA: medians of
@@ -181,7 +182,8 @@ def run_sweep(cells: list[Cell], settings: Settings, tracker_factory: Callable |
     start = time.perf_counter()
     if tracker_factory is None:
         from selfd.tracking import Tracker as tracker_factory
-    trackers = {t: tracker_factory(settings.tracking_uri, f"selfd/{t}") for t in dict.fromkeys(c.table for c in cells)}
+    trackers = {t: tracker_factory(settings.tracking_uri, experiment_name(t))
+                for t in dict.fromkeys(c.table for c in cells)}
     ended = sum(tracker.end_dead_runs() for tracker in trackers.values())
     finished = {t: tracker.finished_cells() for t, tracker in trackers.items()}  # one query per table
     pending = [c for c in cells if c.key not in finished[c.table]]

@@ -295,20 +295,6 @@ class Tracker:
         return not pid_alive(int(pid))
 
     @contextlib.contextmanager
-    def sweep(self, name: str, tags: dict | None = None):
-        """`with tracker.sweep(name) as parent_id:` — FINISHED, or FAILED/KILLED on the way out."""
-        parent = self.start_sweep(name, tags)
-        status = "FAILED"
-        try:
-            yield parent
-            status = "FINISHED"
-        except (KeyboardInterrupt, SystemExit):
-            status = "KILLED"
-            raise
-        finally:
-            self.end_sweep(parent, status)
-
-    @contextlib.contextmanager
     def cell(self, parent_run_id: str, run_name: str, params: dict, tags: dict | None = None,
              span: tuple[float, float] | None = None):
         """A child run for one cell and seed; FINISHED if the block returns, FAILED on an

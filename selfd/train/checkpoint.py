@@ -1,8 +1,9 @@
 """Checkpoints: written whole or not at all, read back with one-line errors.
 
-`last.pt` (resumable: model, optimiser, config, position, RNG states) and `model.pt`
-(the final weights) are written to a temporary file in the same directory and renamed
-with os.replace, so a killed run never leaves a truncated checkpoint behind.
+`last.pt` (resumable: model, optimiser, config, position, RNG states; the loop's CheckpointHook,
+selfd/train/hooks.py) and `model.pt` (the final weights; the loop's core) are written to a
+temporary file in the same directory and renamed with os.replace, so a killed run never leaves a
+truncated checkpoint behind.
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from selfd.errors import SelfdError
 if TYPE_CHECKING:
     from selfd.train.loop import LoopState
 
+LAST, FINAL = "last.pt", "model.pt"
 _RESUME_KEYS = ("batch_size", "seed")  # the config fields that fix the sequence of batches
 _RESUMABLE = ("optimizer", "config", "n_samples", "epoch", "epoch_step", "step", "sums", "history", "rng")
 
@@ -112,22 +114,23 @@ def _as_dict(obj) -> dict | None:
     return dataclasses.asdict(obj) if dataclasses.is_dataclass(obj) else None
 
 
-def training_state(state: LoopState, n_samples: int, loss_cfg) -> dict:
-    """What last.pt holds: enough to continue the loop exactly where it stopped."""
+def training_state(state: LoopState) -> dict:
+    """What last.pt holds: enough to continue the loop exactly where it stopped. Its history is
+    the finished epochs' (a partial epoch's mean is made again from its sums)."""
     return {"model": state.model.state_dict(), "optimizer": state.optimizer.state_dict(),
-            "config": dataclasses.asdict(state.cfg), "loss_config": _as_dict(loss_cfg),
-            "n_samples": n_samples, "epoch": state.epoch, "epoch_step": state.epoch_step,
-            "step": state.step, "sums": dict(state.sums), "history": list(state.history),
+            "config": dataclasses.asdict(state.cfg), "loss_config": _as_dict(state.loss_cfg),
+            "n_samples": state.n_samples, "epoch": state.epoch, "epoch_step": state.epoch_step,
+            "step": state.step, "sums": dict(state.sums), "history": list(state.history[:state.epoch]),
             "rng": rng_state()}
 
 
-def final_state(state: LoopState, history: list, loss_cfg) -> dict:
+def final_state(state: LoopState) -> dict:
     """What model.pt holds: the weights and how they were trained."""
     return {"model": state.model.state_dict(), "config": dataclasses.asdict(state.cfg),
-            "loss_config": _as_dict(loss_cfg), "step": state.step, "history": history}
+            "loss_config": _as_dict(state.loss_cfg), "step": state.step, "history": list(state.history)}
 
 
-def restore_training_state(state: LoopState, path: Path, n_samples: int) -> None:
+def restore_training_state(state: LoopState, path: Path) -> None:
     """Load last.pt into `state`; refuse one written by a run with another batch sequence."""
     ckpt = load_model_weights(state.model, path)
     missing = [k for k in _RESUMABLE if k not in ckpt]
@@ -135,7 +138,7 @@ def restore_training_state(state: LoopState, path: Path, n_samples: int) -> None
         raise CheckpointError(f"{path}: not a resumable checkpoint (no {missing[0]!r}); "
                               "use it as init_weights or remove it")
     saved = {k: ckpt["config"][k] for k in _RESUME_KEYS} | {"n_samples": ckpt["n_samples"]}
-    now = {k: getattr(state.cfg, k) for k in _RESUME_KEYS} | {"n_samples": n_samples}
+    now = {k: getattr(state.cfg, k) for k in _RESUME_KEYS} | {"n_samples": state.n_samples}
     if saved != now:
         raise CheckpointError(f"{path}: written by another run ({saved}, this run has {now}); "
                               "use a new output directory")

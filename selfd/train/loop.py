@@ -1,4 +1,11 @@
-"""The training loop: a small loop with hooks (after detectron2's train_loop), Adam, exact resume.
+"""The training loop: a small core with hooks (after detectron2's engine/train_loop.py), Adam, exact resume.
+
+The core (`Trainer`) runs epochs of steps, each a forward, a backward and an Adam step; every
+`log_every` steps the metrics reach the host, where a non-finite loss stops the run, and add to
+the epoch's sums. Its extras are hooks (selfd/train/hooks.py), called in list order at
+before_train, before_epoch, after_step, after_epoch and after_train: train() runs
+`default_hooks()` (per-epoch history, last.pt, progress bar), then the caller's, and writes
+model.pt at the end.
 
 Each step's randomness (augmentation, dropout) is reseeded from (seed, step, rank) and each
 epoch's batch order from (seed, epoch), so a run resumed from `last.pt` continues exactly as
@@ -17,16 +24,12 @@ import torch
 import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
-from tqdm import tqdm
 
 from selfd.errors import SelfdError
 from selfd.train.augment import AugmentConfig, photometric
-from selfd.train.checkpoint import (final_state, load_model_weights, restore_training_state, save_checkpoint,
-                                    training_state)
-from selfd.train.ddp import (DistContext, ShardedBatchSampler, all_reduce_sum, setup_distributed,
-                             steps_per_epoch)
-
-LAST, FINAL = "last.pt", "model.pt"
+from selfd.train.checkpoint import FINAL, final_state, load_model_weights, save_checkpoint
+from selfd.train.ddp import DistContext, ShardedBatchSampler, setup_distributed, steps_per_epoch
+from selfd.train.hooks import Hook, default_hooks
 
 
 @dataclass
@@ -54,35 +57,9 @@ class TrainConfig:
 @dataclass
 class TrainResult:
     checkpoint: Path  # the final model.pt
-    history: list[dict[str, float]]  # per epoch: mean of each loss_fn metric over its steps
+    history: list[dict[str, float]]  # per epoch: mean of each loss_fn metric over its steps (HistoryHook)
     samples_per_s: float  # this call's global samples over its wall time
     steps: int  # global steps done in total (also those before a resume)
-
-
-@dataclass
-class LoopState:
-    """What hooks see. `model` is the bare module (not the DDP wrapper)."""
-
-    model: torch.nn.Module
-    optimizer: torch.optim.Optimizer
-    cfg: TrainConfig
-    out_dir: Path
-    rank: int = 0
-    epoch: int = 0  # epochs finished
-    epoch_step: int = 0  # steps done in the current epoch
-    step: int = 0  # steps done overall
-    metrics: dict[str, float] = field(default_factory=dict)  # the last synced step's (every log_every)
-    sums: dict[str, float] = field(default_factory=dict)  # of the current epoch's step metrics
-    history: list[dict[str, float]] = field(default_factory=list)
-
-
-class Hook:
-    """Override any of these; they run on every rank, after the loop's own work."""
-
-    def before_train(self, state: LoopState) -> None: ...
-    def after_step(self, state: LoopState) -> None: ...
-    def after_epoch(self, state: LoopState) -> None: ...
-    def after_train(self, state: LoopState) -> None: ...
 
 
 def dataset_label(dataset, fallback) -> str:
@@ -141,65 +118,124 @@ def _host_rows(pending: list[tuple[int, torch.Tensor, dict]]) -> list[tuple[int,
     return rows
 
 
-def _epoch_means(sums: dict, steps: int, ctx: DistContext) -> dict[str, float]:
-    """Mean of each step metric over the epoch's steps and over ranks."""
-    keys = sorted(sums)
-    total = all_reduce_sum(torch.tensor([sums[k] for k in keys], dtype=torch.float64), ctx)
-    return {k: float(v) / (steps * ctx.world_size) for k, v in zip(keys, total.tolist())}
-
-
 @dataclass
-class _Run:
-    """The fixed parts of one train() call, shared by the epoch and step helpers."""
+class LoopState:
+    """What hooks see: the run's fixed facts, its position and its metrics. `model` is the bare
+    module (not the DDP wrapper)."""
 
+    model: torch.nn.Module
+    optimizer: torch.optim.Optimizer
+    cfg: TrainConfig
+    out_dir: Path
     ctx: DistContext
-    net: torch.nn.Module  # the model, or its DDP wrapper
-    loader: DataLoader
-    loss_fn: Callable
+    n_samples: int
     loss_cfg: object
-    n: int
-    per_epoch: int
-    total: int
-    autocast_on: bool
-    hooks: Sequence[Hook]
-    memory_format: torch.memory_format = torch.contiguous_format
-    t0: float = 0.0  # set when the first step starts
-    done: int = 0  # samples this rank trained on in this call
+    per_epoch: int  # steps per epoch
+    total: int  # steps of the whole run (epochs x per_epoch, or max_steps)
+    epoch: int = 0  # epochs finished
+    epoch_step: int = 0  # steps done in the current epoch
+    step: int = 0  # steps done overall
+    metrics: dict[str, float] = field(default_factory=dict)  # the last synced step's (every log_every)
+    sums: dict[str, float] = field(default_factory=dict)  # of the current epoch's synced step metrics
+    epoch_sums: dict[str, float] = field(default_factory=dict)  # the last finished epoch's sums
+    history: list[dict[str, float]] = field(default_factory=list)  # per epoch (HistoryHook)
+    samples: int = 0  # samples this rank trained on in this call
+    t0: float = 0.0  # when this call's first step started
     pending: list = field(default_factory=list)  # (step, loss, metrics) not yet synced to the host
 
-    def rate(self) -> float:
-        return self.done * self.ctx.world_size / max(time.perf_counter() - self.t0, 1e-9)
+    @property
+    def is_main(self) -> bool:
+        return self.ctx.is_main
+
+    def log_step(self) -> bool:
+        """Whether the core brought the metrics to the host after this step (every log_every)."""
+        return self.step % max(self.cfg.log_every, 1) == 0
+
+    def sync(self) -> None:
+        """Bring the pending steps' metrics to the host: stop at the first non-finite loss, add to the sums."""
+        for step, value, metrics in _host_rows(self.pending):
+            if not math.isfinite(value):
+                raise SelfdError(f"{self.out_dir}: loss is {value} at step {step}")
+            for k, v in metrics.items():
+                self.sums[k] = self.sums.get(k, 0.0) + v
+            self.metrics = metrics
+        self.pending.clear()
+
+    def samples_per_s(self) -> float:
+        """This call's global samples over its wall time so far."""
+        return self.samples * self.ctx.world_size / max(time.perf_counter() - self.t0, 1e-9)
 
 
-def _sync(state: LoopState, run: _Run) -> None:
-    """Bring the pending steps' metrics to the host: stop at the first non-finite loss, add to the sums."""
-    for step, value, metrics in _host_rows(run.pending):
-        if not math.isfinite(value):
-            raise SelfdError(f"{state.out_dir}: loss is {value} at step {step}")
-        for k, v in metrics.items():
-            state.sums[k] = state.sums.get(k, 0.0) + v
-        state.metrics = metrics
-    run.pending.clear()
+class Trainer:
+    """The core, as detectron2's TrainerBase: train() calls the hooks' before_train, then per epoch
+    before_epoch, the steps with after_step after each, after_epoch, and at the end after_train;
+    then it writes model.pt. Each hook method runs in list order, on every rank."""
 
+    def __init__(self, state: LoopState, net: torch.nn.Module, loader: DataLoader, loss_fn: Callable,
+                 hooks: Sequence[Hook]):
+        self.state, self.net, self.loader, self.loss_fn = state, net, loader, loss_fn  # net: model or DDP
+        self.hooks = list(hooks)
+        self.autocast = state.cfg.amp and state.ctx.device.type == "cuda"
+        self.memory_format = _memory_format(state.cfg, state.ctx.device)
 
-def _train_step(state: LoopState, run: _Run, batch: dict) -> None:
-    cfg, ctx = state.cfg, run.ctx
-    seed = _step_seed(cfg.seed, state.step, ctx.rank)
-    _seed_global_rng(seed, ctx.device)
-    batch = _to_device(batch, ctx.device)
-    # after the jitter, whose output is contiguous whatever its input
-    batch["image"] = photometric(batch["image"], cfg.augment, seed).contiguous(memory_format=run.memory_format)
-    with torch.autocast(ctx.device.type, dtype=torch.bfloat16, enabled=run.autocast_on):
-        out = run.net(batch["image"], batch["speed"], batch["command"])
-        loss, metrics = run.loss_fn(state.model, out, batch, run.loss_cfg)
-    run.pending.append((state.step + 1, loss.detach(), metrics))
-    state.optimizer.zero_grad(set_to_none=True)
-    for group in state.optimizer.param_groups:
-        group["lr"] = lr_at(cfg, state.step, run.total)
-    loss.backward()
-    if cfg.grad_clip:
-        torch.nn.utils.clip_grad_norm_(state.model.parameters(), cfg.grad_clip)
-    state.optimizer.step()
+    def call(self, event: str) -> None:
+        for hook in self.hooks:
+            getattr(hook, event)(self.state)
+
+    def train(self) -> TrainResult:
+        state = self.state
+        state.model.train()
+        self.call("before_train")
+        state.t0 = time.perf_counter()
+        while state.step < state.total:
+            self.call("before_epoch")
+            self.run_epoch()
+            if state.epoch_step < state.per_epoch:
+                break  # max_steps reached mid-epoch
+            state.epoch, state.epoch_step = state.epoch + 1, 0
+            state.epoch_sums, state.sums = state.sums, {}
+            self.call("after_epoch")
+        samples_per_s = state.samples_per_s()
+        self.call("after_train")
+        if state.is_main:
+            save_checkpoint(final_state(state), state.out_dir / FINAL)
+        if state.ctx.world_size > 1:
+            dist.barrier()  # model.pt exists before any rank returns
+        return TrainResult(state.out_dir / FINAL, list(state.history), samples_per_s, state.step)
+
+    def run_epoch(self) -> None:
+        """Steps of the current epoch from state.epoch_step on, until it ends or `total` is reached."""
+        state = self.state
+        self.loader.batch_sampler.set_epoch(state.epoch, state.epoch_step)
+        for batch in self.loader:
+            self.run_step(batch)
+            state.step, state.epoch_step = state.step + 1, state.epoch_step + 1
+            state.samples += len(batch["image"])
+            if state.log_step():  # no per-step host sync
+                state.sync()
+            self.call("after_step")
+            if state.step >= state.total:
+                break
+        state.sync()  # the epoch's sums are complete
+
+    def run_step(self, batch: dict) -> None:
+        state, cfg, ctx = self.state, self.state.cfg, self.state.ctx
+        seed = _step_seed(cfg.seed, state.step, ctx.rank)
+        _seed_global_rng(seed, ctx.device)
+        batch = _to_device(batch, ctx.device)
+        # after the jitter, whose output is contiguous whatever its input
+        batch["image"] = photometric(batch["image"], cfg.augment, seed).contiguous(memory_format=self.memory_format)
+        with torch.autocast(ctx.device.type, dtype=torch.bfloat16, enabled=self.autocast):
+            out = self.net(batch["image"], batch["speed"], batch["command"])
+            loss, metrics = self.loss_fn(state.model, out, batch, state.loss_cfg)
+        state.pending.append((state.step + 1, loss.detach(), metrics))
+        state.optimizer.zero_grad(set_to_none=True)
+        for group in state.optimizer.param_groups:
+            group["lr"] = lr_at(cfg, state.step, state.total)
+        loss.backward()
+        if cfg.grad_clip:
+            torch.nn.utils.clip_grad_norm_(state.model.parameters(), cfg.grad_clip)
+        state.optimizer.step()
 
 
 def _default_loss(loss_fn, loss_cfg):
@@ -209,23 +245,13 @@ def _default_loss(loss_fn, loss_cfg):
     return loss_fn, loss_cfg
 
 
-def _setup(model, cfg, out_dir, n, ctx, init_weights) -> LoopState:
-    model.to(ctx.device, memory_format=_memory_format(cfg, ctx.device))
-    if init_weights is not None:
-        load_model_weights(model, init_weights)
-    opt = _adam(model, cfg)
-    state = LoopState(model, opt, cfg, out_dir, rank=ctx.rank)
-    if (out_dir / LAST).is_file():
-        restore_training_state(state, out_dir / LAST, n)
-    return state
-
-
 def train(model: torch.nn.Module, dataset, cfg: TrainConfig, out_dir: str | Path,
           loss_fn: Callable | None = None, loss_cfg=None, hooks: Sequence[Hook] = (),
-          init_weights: str | Path | None = None) -> TrainResult:
+          init_weights: str | Path | None = None, base_hooks: Sequence[Hook] | None = None) -> TrainResult:
     """Train `model` on `dataset` (protocol batches); resumes from out_dir/last.pt when present.
 
     loss_fn(model, out, batch, loss_cfg) -> (loss, {name: float or 0-d tensor}); default planner_loss.
+    hooks: run after `base_hooks`, the loop's own (None: default_hooks(cfg)).
     init_weights: a checkpoint whose model weights start the run (fine-tuning), not its optimiser.
     """
     out_dir = Path(out_dir)
@@ -235,6 +261,7 @@ def train(model: torch.nn.Module, dataset, cfg: TrainConfig, out_dir: str | Path
     if cfg.lr_schedule not in LR_SCHEDULES:
         raise SelfdError(f"train.lr_schedule: unknown {cfg.lr_schedule!r}; known: {', '.join(LR_SCHEDULES)}")
     loss_fn, loss_cfg = _default_loss(loss_fn, loss_cfg)
+    hooks = [*(default_hooks(cfg) if base_hooks is None else base_hooks), *hooks]
     ctx = setup_distributed(cfg.device)
     flags = (torch.are_deterministic_algorithms_enabled(),
              torch.is_deterministic_algorithms_warn_only_enabled(), torch.backends.cudnn.benchmark)
@@ -242,7 +269,7 @@ def train(model: torch.nn.Module, dataset, cfg: TrainConfig, out_dir: str | Path
         torch.use_deterministic_algorithms(True, warn_only=True)
     torch.backends.cudnn.benchmark = not cfg.deterministic
     try:
-        return _run(model, dataset, cfg, out_dir, loss_fn, loss_cfg, hooks, init_weights, ctx, n)
+        return _trainer(model, dataset, cfg, out_dir, loss_fn, loss_cfg, hooks, init_weights, ctx).train()
     finally:  # leave the process as it was: determinism flags, process group
         if cfg.deterministic:
             torch.use_deterministic_algorithms(flags[0], warn_only=flags[1])
@@ -251,72 +278,20 @@ def train(model: torch.nn.Module, dataset, cfg: TrainConfig, out_dir: str | Path
             dist.destroy_process_group()
 
 
-def _save_last(state: LoopState, run: _Run) -> None:
-    _sync(state, run)  # a checkpoint holds every step's sums, and never a non-finite step
-    if run.ctx.is_main:
-        save_checkpoint(training_state(state, run.n, run.loss_cfg), state.out_dir / LAST)
-
-
-def _run_epoch(state: LoopState, run: _Run) -> None:
-    """Steps of the current epoch from state.epoch_step on, until it ends or `total` is reached."""
-    cfg = state.cfg
-    run.loader.batch_sampler.set_epoch(state.epoch, state.epoch_step)
-    bar = tqdm(total=run.per_epoch, initial=state.epoch_step, desc=f"epoch {state.epoch + 1}/{cfg.epochs}",
-               disable=None if run.ctx.is_main else True, leave=False, dynamic_ncols=True)
-    for batch in run.loader:
-        _train_step(state, run, batch)
-        state.step, state.epoch_step = state.step + 1, state.epoch_step + 1
-        run.done += len(batch["image"])
-        if state.step % max(cfg.log_every, 1) == 0:  # no per-step host sync
-            _sync(state, run)
-            bar.set_postfix(loss=f"{state.sums.get('loss', 0.0) / state.epoch_step:.4f}",
-                            samples_s=f"{run.rate():.0f}", refresh=False)
-        bar.update()
-        if cfg.checkpoint_every_steps and state.step % cfg.checkpoint_every_steps == 0:
-            _save_last(state, run)
-        for h in run.hooks:
-            h.after_step(state)
-        if state.step >= run.total:
-            break
-    _sync(state, run)  # the epoch's sums are complete
-    bar.close()
-
-
-def _run(model, dataset, cfg, out_dir, loss_fn, loss_cfg, hooks, init_weights, ctx, n) -> TrainResult:
+def _trainer(model, dataset, cfg, out_dir, loss_fn, loss_cfg, hooks, init_weights, ctx) -> Trainer:
+    """The model on its device (with init_weights), its Adam, the DDP wrapper and the loader."""
+    n = len(dataset)
     sampler = ShardedBatchSampler(n, cfg.batch_size, cfg.seed, ctx.rank, ctx.world_size)
-    state = _setup(model, cfg, out_dir, n, ctx, init_weights)
+    model.to(ctx.device, memory_format=_memory_format(cfg, ctx.device))
+    if init_weights is not None:
+        load_model_weights(model, init_weights)
+    per_epoch = steps_per_epoch(n, cfg.batch_size)
+    total = cfg.epochs * per_epoch if cfg.max_steps is None else min(cfg.max_steps, cfg.epochs * per_epoch)
+    state = LoopState(model, _adam(model, cfg), cfg, out_dir, ctx, n, loss_cfg, per_epoch, total)
     net = model
     if ctx.world_size > 1:
         ids = [ctx.device.index] if ctx.device.type == "cuda" else None
         net = DistributedDataParallel(model, device_ids=ids, find_unused_parameters=cfg.ddp_find_unused)
     loader = DataLoader(dataset, batch_sampler=sampler, num_workers=cfg.num_workers,
                         pin_memory=ctx.device.type == "cuda", persistent_workers=cfg.num_workers > 0)
-    per_epoch = steps_per_epoch(n, cfg.batch_size)
-    total = cfg.epochs * per_epoch if cfg.max_steps is None else min(cfg.max_steps, cfg.epochs * per_epoch)
-    run = _Run(ctx, net, loader, loss_fn, loss_cfg, n, per_epoch, total,
-               cfg.amp and ctx.device.type == "cuda", hooks, _memory_format(cfg, ctx.device))
-    model.train()
-    for h in hooks:
-        h.before_train(state)
-    run.t0 = time.perf_counter()
-    while state.step < total:
-        _run_epoch(state, run)
-        if state.epoch_step < per_epoch:
-            break  # max_steps reached mid-epoch
-        state.history.append(_epoch_means(state.sums, per_epoch, ctx))
-        state.epoch, state.epoch_step, state.sums = state.epoch + 1, 0, {}
-        _save_last(state, run)
-        for h in hooks:
-            h.after_epoch(state)
-    samples_per_s = run.rate()
-    history = list(state.history)
-    if state.epoch_step:  # a partial last epoch still reports its mean
-        history.append(_epoch_means(state.sums, state.epoch_step, ctx))
-        _save_last(state, run)  # where max_steps stopped it (an epoch's end is saved already)
-    if ctx.is_main:
-        save_checkpoint(final_state(state, history, loss_cfg), out_dir / FINAL)
-    if ctx.world_size > 1:
-        dist.barrier()  # model.pt exists before any rank returns
-    for h in hooks:
-        h.after_train(state)
-    return TrainResult(out_dir / FINAL, history, samples_per_s, state.step)
+    return Trainer(state, net, loader, loss_fn, hooks)
