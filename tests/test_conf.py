@@ -89,6 +89,13 @@ def test_seeds_multiply_cells_of_seeded_tables_only():
     assert len({c.key for c in cells}) == len(cells)
 
 
+def test_an_override_that_changes_a_cell_marks_it_a_variant():
+    plain = expand(["+table=architecture", "profile=smoke", "rows=[bev_none]", "runtime.threads=1", "seeds=2"])
+    assert [c.reference for c in plain] == [True, True]
+    changed = expand(["+table=architecture", "profile=smoke", "rows=[bev_none]", "train.lr=3e-4"])
+    assert [c.reference for c in changed] == [False] and changed[0].key != plain[0].key
+
+
 def test_command_line_overrides_reach_every_row_and_win():
     cells = expand(["+table=architecture", "profile=smoke", "train.epochs=3", "rows=[bev_none]"])
     assert [c.row for c in cells] == ["bev_none"]

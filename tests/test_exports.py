@@ -191,6 +191,15 @@ def test_the_row_is_the_config_with_most_runs_the_latest_on_a_tie():
     assert config_diff({"a": "1", "seed": "0"}, {"a": "1", "b": "2", "seed": "1"}) == "b=(unset)"
 
 
+def test_the_row_is_the_tables_own_config_when_the_sweep_tagged_it():
+    """`rows=[bev] train.lr=3e-4` after the table's own run: the override is the variant, even
+    though it is the latest run (the sweep tags it reference=false)."""
+    runs = _fake_runs(["0.001", "0.0003"], "bev").assign(**{"tags.reference": ["true", "false"]})
+    runs, notes = resolve_variants(runs, BY_NAME["architecture"])
+    assert list(runs["report_row"]) == ["bev", "bev (train.lr=0.0003)"]
+    assert notes[0].startswith("Variant bev (train.lr=0.0003): 1 run(s)")
+
+
 def test_the_committed_reports_survive_a_smoke_run(db, tmp_path):
     """`make report` on a fresh clone after a smoke sweep: the committed reports/ byte-identical."""
     out = tmp_path / "reports"

@@ -16,6 +16,7 @@ STAT_COLUMNS = GROUP + ["row", "target", "subset", "metric", "mean", "std", "n"]
 DIGEST = "config_digest"
 ROW = ["tags.profile", "tags.data", "tags.row"]
 CELL = ROW + [DIGEST, "tags.seed"]  # what one report cell-value is
+REFERENCE = "reference"             # the sweep's tag: "false" on a cell a command-line override changed
 REPORT_ROW = "report_row"           # the row a run is shown in: its row, or a labelled variant
 MAX_DIFF = 3                        # params named in a variant's label
 
@@ -60,9 +61,13 @@ def _row_key(run: pd.Series, spec: TableSpec, target: str):
 
 
 def _main_digest(rows: pd.DataFrame) -> str:
-    """The row's config: the digest with the most runs (seeds), the latest on a tie."""
-    by = rows.groupby(DIGEST).agg(runs=("run_id", "size"), last=("start_time", "max"))
-    return by.sort_values(["runs", "last"], kind="stable").index[-1]
+    """The row's config: that of the table's own row (runs tagged reference=true by the sweep,
+    i.e. no command-line override changed them), then the digest with the most runs (seeds),
+    the latest on a tie. Runs exported before the tag existed count as the row's."""
+    own = rows.get(f"tags.{REFERENCE}", pd.Series("true", index=rows.index)).fillna("true") == "true"
+    by = rows.assign(own=own).groupby(DIGEST).agg(own=("own", "max"), runs=("run_id", "size"),
+                                                   last=("start_time", "max"))
+    return by.sort_values(["own", "runs", "last"], kind="stable").index[-1]
 
 
 def config_diff(variant: dict, main: dict) -> str:

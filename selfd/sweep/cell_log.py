@@ -56,7 +56,7 @@ def cell_tags(cell: Cell) -> dict[str, str]:
     hours: profile.web_hours); the tracker adds git_commit itself."""
     cfg = cell.config
     tags = {"table": cell.table, "row": cell.row, "seed": str(cell.seed), "profile": cfg["profile"]["name"],
-            "data": cfg["data"]["family"], "cell_key": cell.key}
+            "data": cfg["data"]["family"], "cell_key": cell.key, "reference": str(cell.reference).lower()}
     tags |= {name: str(_lookup(cfg, key)) for name, key in (cfg["table"].get("tags") or {}).items()}
     return tags | {f"stage.{role}": node.key for role, node in cell.plan.nodes.items()}
 

@@ -17,6 +17,9 @@ from selfd.sweep.options import check_options
 
 # Config keys that say how or what to run, not what a cell is: not in its key or its params.
 RUNTIME_KEYS = ("executor", "runtime", "cache_dir", "tracking_uri", "rows", "seeds", "table")
+# Overrides that keep a cell its table's row: the report's groups (profile, data and its roots)
+# and which cells run. Any other override that changes a cell's key makes the cell a variant.
+REFERENCE_KEYS = ("profile", "data", "seed", *RUNTIME_KEYS)
 
 
 @dataclass
@@ -26,6 +29,7 @@ class Cell:
     seed: int
     config: dict  # the resolved cell config
     plan: CellPlan
+    reference: bool = True  # the table's own row (False: a command-line override changed it)
 
     @property
     def identity(self) -> dict:
@@ -94,4 +98,16 @@ def expand(overrides: list[str], compose: Composer | None = None) -> list[Cell]:
                 cells.append(make_cell(tables[name], row, seed, overrides, compose))
     if not cells:
         raise ConfigError(f"rows={top.get('rows')} selects no cell of {', '.join(tables)}")
+    return mark_variants(cells, overrides, compose)
+
+
+def mark_variants(cells: list[Cell], overrides: list[str], compose: Composer) -> list[Cell]:
+    """cells with `reference` False where the command line's overrides changed a cell's key
+    from that of its table's row (composed with only the REFERENCE_KEYS overrides)."""
+    plain = [o for o in overrides if override_key(o).split(".")[0] in REFERENCE_KEYS]
+    if len(plain) == len(overrides):
+        return cells
+    keys = {(c.table, c.row, c.seed): c.key for c in expand(plain, compose)}
+    for c in cells:
+        c.reference = keys.get((c.table, c.row, c.seed)) == c.key
     return cells
