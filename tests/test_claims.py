@@ -12,7 +12,7 @@ import pytest
 
 from selfd.report import intervals
 from selfd.report.aggregate import runs_to_long, summarize
-from selfd.report.claims import (CLAIMS, FAILS, Claim, HOLDS, NOT_RUN, UNRESOLVED, best_of, better,
+from selfd.report.claims import (CLAIMS, FAILS, Claim, HOLDS, NOT_RUN, UNRESOLVED, all_of, best_of, better,
                                  better_on_every_target, domain_shift, image_gate, judge, night_harder,
                                  no_clear_gain, resolution)
 from selfd.report.layouts import BY_NAME
@@ -129,6 +129,14 @@ def test_no_clear_gain_is_the_margin_version_of_better():
     same = _data(_runs(_pair(0.0, noise=0.0)))
     assert no_clear_gain("new", "base", margin=0.0)(same).status == UNRESOLVED
     assert no_clear_gain("new", "other")(same).status == NOT_RUN
+
+
+def test_all_of_holds_only_when_every_part_holds():
+    data = _data(_runs(_pair(-0.2, target="waymo")))
+    holds, fails = better("new", "base", target="waymo"), better("base", "new", target="waymo")
+    assert all_of(holds, holds)(data).status == HOLDS
+    assert all_of(holds, fails)(data).status == FAILS
+    assert all_of(holds, better("new", "absent", target="waymo"))(data).status == NOT_RUN
 
 
 def test_every_target_best_of_and_domain_shift():

@@ -200,6 +200,19 @@ def test_the_row_is_the_tables_own_config_when_the_sweep_tagged_it():
     assert notes[0].startswith("Variant bev (train.lr=0.0003): 1 run(s)")
 
 
+def test_a_key_the_code_added_later_is_no_variant():
+    """Seed 0 logged again after the config gained an option (closed_loop.record): one cell, the latest;
+    a changed value of a key both runs have is still a variant."""
+    runs = _fake_runs(["0.001", "0.001", "0.001"], "bev").assign(**{"tags.seed": ["0", "1", "0"]})
+    runs["params.seed"] = runs["tags.seed"]
+    runs["params.closed_loop.record"] = [None, None, "1"]
+    shown, notes = resolve_variants(runs, BY_NAME["architecture"])
+    assert sorted(shown["run_id"]) == ["r1", "r2"] and set(shown["report_row"]) == {"bev"} and notes == []
+    runs["params.train.lr"] = ["0.001", "0.001", "0.0003"]
+    shown, notes = resolve_variants(runs, BY_NAME["architecture"])
+    assert sorted(shown["report_row"]) == ["bev", "bev", "bev (train.lr=0.0003)"]
+
+
 def test_the_committed_reports_survive_a_smoke_run(db, tmp_path):
     """`make report` on a fresh clone after a smoke sweep: the committed reports/ byte-identical."""
     out = tmp_path / "reports"

@@ -72,7 +72,8 @@ def _main_digest(rows: pd.DataFrame) -> str:
 
 def config_diff(variant: dict, main: dict) -> str:
     """"train.lr=0.0003": the params where a variant's config differs from its row's."""
-    keys = sorted(k for k in variant.keys() | main.keys() if k != SEED_PARAM and variant.get(k) != main.get(k))
+    differ = [k for k in variant.keys() | main.keys() if k != SEED_PARAM and variant.get(k) != main.get(k)]
+    keys = sorted(k for k in differ if k in variant and k in main) or sorted(differ)  # a changed value first
     text = ", ".join(f"{k}={variant.get(k, '(unset)')}" for k in keys[:MAX_DIFF])
     more = f" and {len(keys) - MAX_DIFF} more" if len(keys) > MAX_DIFF else ""
     return (text + more) or "another config"
@@ -87,12 +88,27 @@ def _variants_of(rows: pd.DataFrame) -> tuple[dict[str, str], int]:
     return variants, int((rows[DIGEST] == main).sum())
 
 
+def _shared_keys_digest(runs: pd.DataFrame) -> pd.DataFrame:
+    """DIGEST of each run over the params every run of its row has: a key the code added to the
+    config later (a new option, its default) is no variant of the row, a changed value is; a
+    seed logged again under both configs then counts once (the latest)."""
+    if runs.empty or not set(ROW) <= set(runs.columns):
+        return runs
+    digests = pd.Series(runs[DIGEST], index=runs.index, dtype=object)
+    for _, rows in runs[runs[ROW].notna().all(axis=1)].groupby(ROW, sort=False):
+        params = {i: params_of(r) for i, r in rows.iterrows()}
+        shared = set.intersection(*(set(p) for p in params.values()))
+        if any(set(p) != shared for p in params.values()):
+            digests[rows.index] = [config_digest({k: p[k] for k in shared}) for p in params.values()]
+    return latest_per_cell(runs.assign(**{DIGEST: digests})).reset_index(drop=True)
+
+
 def resolve_variants(runs: pd.DataFrame, spec: TableSpec) -> tuple[pd.DataFrame, list[str]]:
     """The latest run per cell, each with the row it is shown in (REPORT_ROW): runs whose config
     differs from their row's (see _main_digest) are never averaged into it. They become a row
     "<row> (<diff>)" of their own, or, where rows are not named rows (hours, datasets), are left
     out. Returns the runs and one note per variant."""
-    runs = latest_per_cell(runs).reset_index(drop=True)
+    runs = _shared_keys_digest(latest_per_cell(runs).reset_index(drop=True))
     if runs.empty or not set(ROW) <= set(runs.columns):
         return runs, []
     runs = runs.assign(**{REPORT_ROW: runs["tags.row"]})

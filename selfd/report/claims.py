@@ -117,6 +117,14 @@ def better(a, b, metric: str = "ade", target: str = "nuscenes_singapore",
     return check
 
 
+def all_of(*checks: Callable[[TableData], Verdict]) -> Callable[[TableData], Verdict]:
+    """Every check holds (see _combine); not run while any part is."""
+    def check(data):
+        verdicts = [c(data) for c in checks]
+        return next((v for v in verdicts if v.status == NOT_RUN), None) or _combine(verdicts)
+    return check
+
+
 def better_on_every_target(a, b, metrics: tuple[str, ...] = ("ade",), subset: str = "all",
                            targets: tuple[str, ...] = ()) -> Callable[[TableData], Verdict]:
     """Row a is better than row b on each metric of each of `targets` (default: every target
@@ -332,6 +340,18 @@ def _iterations(claim) -> list[Claim]:
         claim(f"A second iteration brings no benefit: iter2 fine-tuned is not {NO_GAIN_MARGIN:.0%} or "
               "more better than iter1 fine-tuned on any target",
               no_clear_gain("iter2_finetuned", "iter1_finetuned", targets=TARGETS)),
+    ]
+
+
+@claims("initial_dataset")
+def _initial_dataset(claim) -> list[Claim]:
+    return [
+        # Sec. 4.4, Impact of Initial Training Data (Table 4: Argoverse or Waymo instead of nS-Boston,
+        # tested on nS-Singapore): "overall we find similar trends in performance regardless of the
+        # original training dataset": SelfD fine-tuned beats that source's baseline.
+        claim("Similar trends from every initial dataset: with Argoverse or Waymo as the labelled source, "
+              "fine-tuned SelfD beats that source's baseline on nS-Singapore ADE",
+              all_of(*(better(f"{s}/finetuned", f"{s}/bev_planner") for s in ("argoverse", "waymo")))),
     ]
 
 
