@@ -260,12 +260,16 @@ def resolution(table: str, data: TableData) -> str | None:
 ADE = METRIC_LABELS["ade"]
 
 
+def gate_claim(claim, who: str, row: str) -> Claim:
+    """The image gate of a table whose baseline is `row` (issue 11: no verdict without it)."""
+    return claim(f"Image gate: {who} ({row}) source-val {ADE} is at most {GATE_FACTOR:g} × the blind "
+                 "control's (speed and command, no image)", image_gate(row), gate=True)
+
+
 @claims("architecture", baseline="bev_command_speed")
 def _architecture(claim) -> list[Claim]:
     return [
-        claim(f"Image gate: the BEV planner's (bev_command_speed) source-val {ADE} is at most "
-              f"{GATE_FACTOR:g} × the blind control's (speed and command, no image)",
-              image_gate("bev_command_speed"), gate=True),
+        gate_claim(claim, "the BEV planner's", "bev_command_speed"),
         # Sec. 4.2: "Our proposed BEV planner with both speed and conditional command input gives the
         # best ADE performance on nS-Singapore" (Table 1; Fig. 8's single branch, 1.21, included).
         claim("The BEV planner with speed and command has the lowest nS-Singapore ADE of the BEV "
@@ -288,9 +292,7 @@ def _architecture(claim) -> list[Claim]:
 @claims("pseudo_labeling", baseline="bev_planner")
 def _pseudo_labeling(claim) -> list[Claim]:
     return [
-        claim(f"Image gate: the baseline's (bev_planner) source-val {ADE} is at most "
-              f"{GATE_FACTOR:g} × the blind control's (speed and command, no image)",
-              image_gate("bev_planner"), gate=True),
+        gate_claim(claim, "the baseline's", "bev_planner"),
         # Sec. 4.1: the nS-Boston -> nS-Singapore split "is challenging due to the significant domain
         # shift" (the paper prints no source-val numbers: a precondition of our runs).
         claim("The domain shift is real: the baseline's error on every target exceeds its "
