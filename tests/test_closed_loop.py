@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
+from selfd.core.camera import Camera
 from selfd.data.schema import FORWARD, LEFT, RIGHT
 from selfd.errors import SelfdError
 from selfd.evaluate import carla_backend as cb
@@ -21,7 +22,6 @@ from selfd.evaluate.controller import Controller, ControllerConfig, fit_circle, 
 from selfd.evaluate.suites import (NOCRASH_REGULAR, load_town, make_routes, pick_records, route_length,
                                    run_suite, suite_samples)
 from selfd.world.appearance import Appearance, get_palette
-from selfd.world.camera import Camera
 from selfd.world.routes import LaneGraph
 from selfd.world.scene import VEHICLE, Boxes
 from selfd.world.town import TownConfig, make_town

@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from selfd.core.camera import Camera
 from selfd.data.schema import K
 from selfd.errors import SelfdError
 from selfd.evaluate.closed_loop import ClosedLoopConfig, Episode, planner_policy, run_episodes
@@ -21,7 +22,6 @@ from selfd.report.layouts import BY_NAME
 from selfd.report.paired import table_data
 from selfd.stages.closed_loop import route_scenes
 from selfd.world.appearance import Appearance, get_palette
-from selfd.world.camera import Camera
 from selfd.world.generate import waypoints
 from selfd.world.recovery import PerturbedWorld, RecoveryNoise, clean_plan, simulate_recovery
 from selfd.world.routes import LaneGraph

@@ -6,12 +6,12 @@ import pytest
 import torch
 import torchvision
 
+from selfd.core.camera import Camera
 from selfd.data.schema import DT
 from selfd.errors import SelfdError
 from selfd.models import PlannerConfig, build_planner
 from selfd.models.heads import GroundCamera, spatial_softmax
 from selfd.train.losses import LossConfig, planner_loss, quality_target
-from selfd.world.camera import Camera
 
 W, H = 64, 32
 

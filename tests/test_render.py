@@ -13,9 +13,9 @@ import cv2
 import numpy as np
 import pytest
 
+from selfd.core.camera import Camera
 from selfd.world.appearance import (Appearance, AppearanceError, box_colors, get_palette,
                                     paint_boxes, random_appearance)
-from selfd.world.camera import Camera
 from selfd.world.render import Renderer, RenderError, draw_order, headlight_gain, working_lights
 from selfd.world.scene import (BUILDING, CROSSWALK, KERB, MARKING, POLE, ROAD, SIDEWALK, TREE,
                                VEHICLE, Boxes, GroundMap)

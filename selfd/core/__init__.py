@@ -3,6 +3,8 @@ Layers). It imports nothing of selfd but selfd.errors.
 
 - schema.py: the sample, commands, waypoint horizon, condition names (once selfd/data/schema.py,
   which re-exports it under the old path).
+- camera.py: the pinhole front camera the world renders through, the CIL planner projects with
+  and VO inverts.
 - input_size.py: frames (a store's, a camera's, a profile's) against a planner's input size, the
   one check and error of every stage and command that feeds a planner.
 """

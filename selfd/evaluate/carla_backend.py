@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
+from selfd.core.camera import Camera
 from selfd.data.schema import FORWARD, to_ego_frame
 from selfd.errors import SelfdError
 from selfd.evaluate.closed_loop import ClosedLoopConfig, EpisodeResult, Policy, RouteMonitor, ego_to_world
 from selfd.evaluate.controller import Controller
-from selfd.world.camera import Camera
 from selfd.world.routes import arc_length, command_for_turn, resample
 
 # The suites' weathers as CARLA presets (NoCrash's train weathers and a test one).

@@ -30,12 +30,12 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from selfd.core.camera import Camera
 from selfd.core.input_size import check_input_size, input_size
 from selfd.data.schema import DT, K, to_ego_frame
 from selfd.errors import SelfdError
 from selfd.evaluate.controller import Controller, ControllerConfig
 from selfd.world.appearance import Appearance, paint_boxes
-from selfd.world.camera import Camera
 from selfd.world.render import Renderer
 from selfd.world.routes import arc_length, resample
 from selfd.world.scene import VEHICLE, Boxes

@@ -30,12 +30,12 @@ from typing import Iterator
 import numpy as np
 from tqdm import tqdm
 
+from selfd.core.camera import Camera
 from selfd.data.schema import COMMANDS, DT, FORWARD, K, Sample
 from selfd.errors import SelfdError
 from selfd.evaluate.closed_loop import (ClosedLoopConfig, Episode, EpisodeResult, Policy, painted_scene,
                                         run_episodes, summarize)
 from selfd.world.appearance import Appearance, get_palette
-from selfd.world.camera import Camera
 from selfd.world.generate import SIM_DT, WARMUP_S, future_agents, moving_boxes, stable_seed, waypoints
 from selfd.world.recovery import RecoveryNoise, simulate_recovery
 from selfd.world.render import Renderer

@@ -7,7 +7,7 @@ import math
 import torch
 from torch import nn
 
-from selfd.world.camera import Camera
+from selfd.core.camera import Camera
 
 SPEED_CHANNELS = 128  # LBC tiles the speed over 128 feature channels
 DECONV_CHANNELS = (256, 128, 64)  # LBC's three deconvolution widths

@@ -13,11 +13,11 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from selfd.core.camera import Camera
 from selfd.data.schema import COMMANDS, K
 from selfd.errors import SelfdError
 from selfd.models.backbone import BACKBONES, Backbone
 from selfd.models.heads import BranchMLP, GroundCamera, ImagePlaneDecoder
-from selfd.world.camera import Camera
 
 KINDS = ("cil", "bev_single", "bev_multi")
 PLAN_UNIT = 10.0  # metres; learned heads work in this unit so their activations stay O(1)

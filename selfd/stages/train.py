@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from selfd.core.camera import Camera
 from selfd.core.input_size import check_input_size
 from selfd.data.dataset import SampleDataset
 from selfd.data.pseudo import PseudoLabelDataset
@@ -38,7 +39,6 @@ from selfd.train.checkpoint import FINAL, LAST, load_checkpoint, load_model_weig
 from selfd.train.fixmatch import FixMatchConfig, FixMatchDataset, fixmatch_loss
 from selfd.train.loop import TrainConfig, train
 from selfd.train.losses import LossConfig, planner_loss
-from selfd.world.camera import Camera
 from selfd.world.presets import get_preset
 
 LABELS = "labels"  # a label entry's pseudo-labelled set (selfd/stages/label.py)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from selfd.world.camera import Camera
+from selfd.core.camera import Camera
 
 MIN_POINTS = 8  # the essential matrix needs five; RANSAC wants margin
 MIN_GROUND = 4  # road features needed for a metric step
@@ -21,7 +21,7 @@ MAX_GROUND_RANGE = 25.0  # metres; farther road points map too coarsely to the g
 
 def intrinsic(width: int, height: int, hfov_deg: float) -> np.ndarray:
     """3 x 3 pinhole matrix of an assumed horizontal FOV, principal point at the image centre
-    (the convention of selfd.world.camera.Camera)."""
+    (the convention of selfd.core.camera.Camera)."""
     f = 0.5 * width / np.tan(np.radians(hfov_deg) / 2)
     return np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
 

@@ -15,10 +15,10 @@ from typing import Iterator
 import numpy as np
 from tqdm import tqdm
 
+from selfd.core.camera import Camera
 from selfd.data.schema import DT, K, Sample, to_ego_frame
 from selfd.errors import SelfdError
 from selfd.world.appearance import Appearance, get_palette, paint_boxes, random_appearance
-from selfd.world.camera import Camera
 from selfd.world.presets import Preset, draw, get_preset
 from selfd.world.render import Renderer
 from selfd.world.scene import VEHICLE, Boxes

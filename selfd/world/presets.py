@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from selfd.core.camera import Camera
 from selfd.errors import SelfdError
-from selfd.world.camera import Camera
 
 
 @dataclass(frozen=True)

@@ -17,9 +17,9 @@ from functools import partial
 import cv2
 import numpy as np
 
+from selfd.core.camera import Camera
 from selfd.errors import SelfdError
 from selfd.world.appearance import Appearance, Lighting, Palette
-from selfd.world.camera import Camera
 from selfd.world.render_items import (HEAD_RGB, LAMP_HEIGHT, LAMP_RGB, Items, View, cull_items,
                                       draw_order, haze, headlight_gain)
 from selfd.world.render_parts import draw_items

@@ -10,8 +10,8 @@ from typing import Callable
 
 import numpy as np
 
+from selfd.core.camera import Camera
 from selfd.world.appearance import Lighting
-from selfd.world.camera import Camera
 from selfd.world.scene import VEHICLE, Boxes
 
 LAMP = -1  # item kind of a street-light head (from the `lights` array)

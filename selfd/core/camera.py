@@ -1,4 +1,5 @@
-"""Pinhole front camera mounted on the ego vehicle (flat-ground world).
+"""Pinhole front camera mounted on the ego vehicle (flat-ground world): the world renders
+through it, the CIL planner projects with it and VO undoes it, so it lives on the ground floor.
 
 Ego frame: x forward, y left, z up. The camera sits at (forward_offset, lateral_offset,
 mount_height), pitched down by pitch_deg, square pixels, principal point at the centre.
