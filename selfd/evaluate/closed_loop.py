@@ -224,7 +224,7 @@ class PlannerPolicy:
     """A selfd Planner (eval mode, no gradients) as a closed-loop policy, batch-1 or batched."""
 
     def __init__(self, model, device: str = "auto"):
-        from selfd.train.ddp import resolve_device
+        from selfd.core.device import resolve_device
 
         self.model, self.device = model, resolve_device(device)
         model.to(self.device).eval()

@@ -6,8 +6,8 @@ import torch
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from selfd.core.device import resolve_device
 from selfd.errors import SelfdError
-from selfd.train.ddp import resolve_device
 from selfd.train.loop import dataset_label
 
 

@@ -23,6 +23,7 @@ import pandas as pd
 import torch
 from tqdm import tqdm
 
+from selfd.core.device import resolve_device
 from selfd.core.input_size import check_input_size
 from selfd.data.adapters.common import Horizon
 from selfd.data.pseudo import PseudoLabels, label_table, write_pseudo_labels
@@ -31,7 +32,6 @@ from selfd.data.store import Store
 from selfd.errors import SelfdError
 from selfd.labelers.registry import Given, Labeler, get_labeler, labeler
 from selfd.labelers.sampling import prior_queries, source_distribution, uniform_queries
-from selfd.train.ddp import resolve_device
 from selfd.vo.frames import estimate_frames
 from selfd.vo.odometry import VOConfig
 

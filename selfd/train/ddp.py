@@ -1,4 +1,4 @@
-"""Devices, torchrun process groups, and the seeded batch order shared by 1 and N processes.
+"""Torchrun process groups, and the seeded batch order shared by 1 and N processes.
 
 When launched by `torchrun` (WORLD_SIZE > 1) the loop joins a process group: gloo on the
 CPU, NCCL on CUDA. Every rank draws the same permutation of the dataset per epoch (seeded
@@ -14,21 +14,8 @@ from dataclasses import dataclass
 import torch
 import torch.distributed as dist
 
+from selfd.core.device import resolve_device
 from selfd.errors import SelfdError
-
-
-def resolve_device(name: str, local_rank: int = 0) -> torch.device:
-    """"cpu" | "cuda" | "auto" (CUDA when available) -> the torch.device this process uses."""
-    if name not in ("cpu", "cuda", "auto"):
-        raise SelfdError(f"unknown device {name!r} (expected cpu, cuda or auto)")
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() else "cpu"
-    if name == "cuda":
-        if not torch.cuda.is_available():
-            raise SelfdError("device 'cuda' asked for, but torch sees no CUDA device")
-        torch.cuda.set_device(local_rank)
-        return torch.device("cuda", local_rank)
-    return torch.device("cpu")
 
 
 @dataclass
