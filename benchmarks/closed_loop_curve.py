@@ -21,8 +21,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from selfd.atomic import atomic_write
 from selfd.cli.base import run
+from selfd.core.io import atomic_write
 from selfd.errors import SelfdError
 from selfd.stages import METRICS
 from selfd.sweep.closed_loop_cells import drive_node, suite_node, suite_train_cfg

@@ -20,8 +20,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from selfd.atomic import atomic_write
 from selfd.cli.base import run
+from selfd.core.io import atomic_write
 from selfd.errors import SelfdError
 from selfd.stages import METRICS, Cache
 from selfd.stages.prepare import open_store

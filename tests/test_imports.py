@@ -4,7 +4,7 @@ package graph. The graph has no cycle, and no package imports a floor above its 
 
 Floors, lowest first; a package imports its own floor and those below:
 
-    core (selfd/core, errors, atomic, process)
+    core (selfd/core, errors, process)
     world, data/adapters                  the sources
     data (store, pseudo, dataset, prepare)
     models, labelers, train, evaluate, vo
@@ -27,7 +27,7 @@ from pathlib import Path
 import selfd
 
 ROOT = Path(selfd.__file__).parent
-FLOORS = [("core", "errors", "atomic", "process"), ("world", "data.adapters"), ("data",),
+FLOORS = [("core", "errors", "process"), ("world", "data.adapters"), ("data",),
           ("models", "labelers", "train", "evaluate", "vo"), ("stages",), ("cache", "tracking"), ("sweep",),
           ("report",), ("cli",)]
 FLOOR = {unit: i for i, units in enumerate(FLOORS) for unit in units}

@@ -9,9 +9,10 @@ import pandas as pd
 import pytest
 import torch
 
+from selfd.core.io import write_json
 from selfd.errors import SelfdError
 from selfd.evaluate.metrics import (ade, boxes_overlap, collides, evaluate_open_loop, fde, open_loop_tables,
-                                    path_headings, write_json)
+                                    path_headings)
 from selfd.evaluate.predict import predict
 from test_train import ToyDataset, ToyPlanner
 

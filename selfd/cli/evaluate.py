@@ -60,7 +60,7 @@ def check_size(folder: Path, cfg: dict) -> None:
 
 def command(argv: list[str]) -> dict | None:
     show_cfg, argv = cli.conf_flags(argv, __doc__)
-    from selfd.evaluate.metrics import write_json
+    from selfd.core.io import write_json
     from selfd.stages import METRICS, Cache
     from selfd.stages.evaluate import evaluate_planner
     from selfd.stages.prepare import open_store

@@ -6,6 +6,7 @@ Layers). It imports nothing of selfd but selfd.errors.
 - camera.py: the pinhole front camera the world renders through, the CIL planner projects with
   and VO inverts.
 - device.py: the torch device a process runs on, from a config's "cpu" | "cuda" | "auto".
+- io.py: atomic writes (a file appears complete or not at all) and the strict JSON of metrics.
 - input_size.py: frames (a store's, a camera's, a profile's) against a planner's input size, the
   one check and error of every stage and command that feeds a planner.
 """

@@ -7,15 +7,12 @@ that collide with any agent at any of their time steps.
 """
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from selfd.data.schema import AGENT_FIELDS, EGO_LENGTH, EGO_WIDTH
-from selfd.atomic import atomic_write
 from selfd.errors import SelfdError
 
 _STILL = 1e-3  # metres: a shorter step keeps the previous heading (a stopped plan has no tangent)
@@ -153,24 +150,3 @@ def evaluate_open_loop(pred, gt, agents_list, meta: pd.DataFrame | None = None,
     subsets: name -> boolean mask (N,), (column, value) or "column==value" on `meta`'s rows.
     """
     return open_loop_tables(pred, gt, agents_list, meta, subsets)[0]
-
-
-def _plain(obj):
-    """JSON-safe copy: numpy scalars -> python, NaN/inf -> None (strict JSON has no NaN)."""
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
-def write_json(metrics: dict, path: str | Path) -> Path:
-    """Write `metrics` as JSON atomically (NaN and inf become null)."""
-    with atomic_write(path) as f:
-        json.dump(_plain(metrics), f, indent=2, sort_keys=True, allow_nan=False)
-        f.write("\n")
-    return path

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from selfd.atomic import atomic_write
 
+from selfd.core.io import atomic_write
 from selfd.report.aggregate import resolve_variants
 from selfd.report.claims import NOT_RUN, Claim, Verdict, judge, registered_claims, resolution, table_groups
 from selfd.report.curves import paper_hours, plot_hours_curve

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from selfd.atomic import atomic_write
+from selfd.core.io import atomic_write
 from selfd.tracking import fetch_artifact
 
 INDEX = "records.json"        # the stage's list of recorded episodes, and ours in the table's folder

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from selfd.atomic import atomic_write
+from selfd.core.io import atomic_write
 from selfd.data.schema import COMMANDS
 from selfd.errors import SelfdError
 from selfd.stages.prepare import open_store

@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+from selfd.core.io import write_json
 from selfd.errors import SelfdError
 from selfd.evaluate.closed_loop import ClosedLoopConfig, planner_policy
 from selfd.evaluate.controller import ControllerConfig, PIDGains
-from selfd.evaluate.metrics import write_json
 from selfd.evaluate.suites import get_suite, run_suite
 from selfd.stages.evaluate import METRICS, SCENES
 from selfd.stages.registry import StageContext, outputs_digest, stage

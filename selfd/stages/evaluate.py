@@ -2,7 +2,7 @@
 
 Config: {"subsets": {name: "column==value"}} (condition subsets beside "all").
 Inputs: "checkpoint" (a train entry, or a blind one), "data" (a prepare entry). Output: metrics.json,
-{subset: {"ade", "fde", "coll", "n"}} as written by selfd.evaluate.metrics.write_json, and
+{subset: {"ade", "fde", "coll", "n"}} as written by selfd.core.io.write_json, and
 scenes.json, {subset: {scene id: the same over that scene's frames}} (the store's `scene`
 column), which the report's claims resample. Version 2: scenes.json (version 1 entries lack it).
 """
@@ -14,11 +14,12 @@ import numpy as np
 import torch
 
 from selfd.core.input_size import check_input_size
+from selfd.core.io import write_json
 from selfd.data.dataset import SampleDataset
 from selfd.data.schema import META_COLUMNS
 from selfd.data.store import Store
 from selfd.errors import SelfdError
-from selfd.evaluate.metrics import open_loop_tables, write_json
+from selfd.evaluate.metrics import open_loop_tables
 from selfd.evaluate.predict import predict
 from selfd.stages.blind import load_model
 from selfd.stages.prepare import open_store

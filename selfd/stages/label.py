@@ -12,8 +12,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from selfd.core.io import write_json
 from selfd.data.pseudo import PseudoLabels
-from selfd.evaluate.metrics import write_json
 from selfd.labelers.figure import plot_whatif
 from selfd.labelers.label import LabelerConfig, label
 from selfd.stages.evaluate import METRICS

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from selfd.core.io import write_json
 from selfd.errors import SelfdError
-from selfd.evaluate.metrics import write_json
 from selfd.stages.evaluate import METRICS
 from selfd.stages.prepare import open_store
 from selfd.stages.registry import StageContext, stage

@@ -11,7 +11,7 @@ import json
 import math
 from pathlib import Path
 
-from selfd.atomic import atomic_write
+from selfd.core.io import atomic_write
 from selfd.errors import SelfdError
 from selfd.tracking.reader import run_records, table_names
 

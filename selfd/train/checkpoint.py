@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from selfd.atomic import atomic_write
+from selfd.core.io import atomic_write
 from selfd.errors import SelfdError
 
 if TYPE_CHECKING:
