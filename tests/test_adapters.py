@@ -14,8 +14,9 @@ import pytest
 
 from fixtures_real import (LEFT_TURN, NuScene, jpeg, truncate, write_argoverse1, write_argoverse2,
                            write_nuscenes, write_video, write_waymo)
+from selfd.core.tracks import PoseTrack
 from selfd.data.adapters import argoverse, get_adapter, nuscenes, video, waymo
-from selfd.data.adapters.common import PoseTrack, decode_jpeg, jpeg_size
+from selfd.data.adapters.common import decode_jpeg, jpeg_size
 from selfd.data.schema import FORWARD, LEFT, META_COLUMNS
 from selfd.errors import SelfdError
 

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from selfd.data.adapters.common import Horizon
+from selfd.core.tracks import Horizon
 from selfd.data.adapters.video import iter_samples as video_samples
 from selfd.data.schema import FORWARD, LEFT
 from selfd.data.store import Store, StoreWriter

@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from selfd.core.device import resolve_device
 from selfd.core.input_size import check_input_size
-from selfd.data.adapters.common import Horizon
+from selfd.core.tracks import Horizon
 from selfd.data.pseudo import PseudoLabels, label_table, write_pseudo_labels
 from selfd.data.schema import DT
 from selfd.data.store import Store

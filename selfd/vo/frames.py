@@ -8,7 +8,7 @@ that video (selfd/data/adapters/video.py). The folder is found from the store's 
 the last sampled frame's horizon, at its native frame rate (every `step_s` of video time).
 
 Labels come from the VO pose track the way real datasets' labels come from their poses
-(selfd.data.adapters.common): speed from the poses at t -/+ 0.25 s, waypoints = the track at
+(selfd.core.tracks): speed from the poses at t -/+ 0.25 s, waypoints = the track at
 t + dt*1..K in the ego frame at t, command by the lateral rule on the last waypoint. Where a
 video ends before a frame's horizon, the track is held at its end and `complete` is False.
 """
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from selfd.data.adapters.common import SPEED_HALF_WINDOW, Horizon, PoseTrack
+from selfd.core.tracks import SPEED_HALF_WINDOW, Horizon, PoseTrack
 from selfd.data.schema import FORWARD, command_from_waypoints, to_ego_frame
 from selfd.data.store import Store
 from selfd.errors import SelfdError

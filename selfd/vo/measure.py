@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from selfd.data.adapters.common import Horizon, PoseTrack
+from selfd.core.tracks import Horizon, PoseTrack
 from selfd.data.schema import FORWARD
 from selfd.errors import SelfdError
 from selfd.vo.frames import track_labels

@@ -2,7 +2,7 @@
 between frames `step_s` apart; the essential matrix + pose recovery (OpenCV) give each step's
 yaw and the direction of travel (hence the camera pitch, per chunk of video); road features
 mapped onto the ground through the assumed height and that pitch give the metric step length;
-the steps integrate into an ego pose track (`selfd.data.adapters.common.PoseTrack`).
+the steps integrate into an ego pose track (`selfd.core.tracks.PoseTrack`).
 
 A web video's camera is unknown, so the intrinsic (HFOV) and the height are assumptions; the
 errors they cause are measured on the web preset by `selfd.vo.measure` (see its docstring).
@@ -23,7 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from selfd.data.adapters.common import PoseTrack
+from selfd.core.tracks import PoseTrack
 from selfd.errors import SelfdError
 from selfd.vo.geometry import (
     compose,

@@ -27,9 +27,10 @@ import pyarrow as pa
 import pyarrow.feather as feather
 from tqdm import tqdm
 
-from selfd.data.adapters.common import (BoxTrack, Episode, Frame, Horizon, PoseTrack, boxes_to_world,
-                                        episode_samples, labelled_frames, read_bytes, require_dir,
-                                        thin_frames, yaw_from_quaternion)
+from selfd.core.tracks import Horizon, PoseTrack
+from selfd.data.adapters.common import (BoxTrack, Episode, Frame, boxes_to_world, episode_samples,
+                                        labelled_frames, read_bytes, require_dir, thin_frames,
+                                        yaw_from_quaternion)
 from selfd.data.schema import DT, K, Sample
 from selfd.errors import SelfdError
 

@@ -1,10 +1,11 @@
-"""What the real-data adapters share: ego pose tracks, labels from poses, agent boxes, JPEGs.
+"""What the real-data adapters share: episodes, labels from poses, agent boxes, JPEGs.
 
 An adapter turns its on-disk format into `Episode`s (one drive: a pose track, candidate
 camera frames, optional world-frame vehicle boxes, scene tags); `episode_samples` turns an
 episode into `Sample`s the same way for every dataset:
 
-* poses are interpolated linearly in time, yaw by unwrapped-angle interpolation;
+* poses come from the episode's `PoseTrack` (selfd/core/tracks.py, which VO's labels share):
+  interpolated linearly in time, yaw by unwrapped-angle interpolation;
 * waypoints = ego positions at t + dt*1..K in the ego frame at t; a frame whose horizon is not
   covered by poses is skipped (no extrapolation);
 * speed = distance between the poses at t -/+ 0.25 s (clipped to the track) over the time;
@@ -23,21 +24,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from selfd.data.schema import DT, FORWARD, K, META_COLUMNS, Sample, command_from_waypoints, to_ego_frame
+from selfd.core.tracks import TIME_EPS, Horizon, PoseTrack
+from selfd.data.schema import FORWARD, META_COLUMNS, Sample, command_from_waypoints, to_ego_frame
 from selfd.errors import SelfdError
 
-SPEED_HALF_WINDOW = 0.25  # seconds each side for speed from pose differences
-TIME_EPS = 1e-3  # seconds of slack when checking that poses cover a horizon
 Box = tuple[float, float, float, float, float]  # x, y, yaw, length, width (AGENT_FIELDS)
-
-
-@dataclass(frozen=True)
-class Horizon:
-    """The label configuration: K waypoints dt apart, the command threshold on the final y."""
-
-    k: int = K
-    dt: float = DT
-    command_threshold: float = 2.0
 
 
 def yaw_from_quaternion(w: float, x: float, y: float, z: float) -> float:
@@ -48,40 +39,6 @@ def yaw_from_quaternion(w: float, x: float, y: float, z: float) -> float:
 def yaw_from_matrix(rotation: np.ndarray) -> float:
     """Heading about z of a 3x3 (or 4x4) rotation matrix."""
     return float(np.arctan2(rotation[1, 0], rotation[0, 0]))
-
-
-class PoseTrack:
-    """Ego poses (x, y, yaw) in a world frame over time (seconds), interpolated between samples."""
-
-    def __init__(self, t, xy, yaw, source: str):
-        t, xy, yaw = (np.asarray(a, dtype=np.float64) for a in (t, xy, yaw))
-        bad = ~(np.isfinite(t) & np.isfinite(xy).all(-1) & np.isfinite(yaw))
-        if bad.any():
-            raise SelfdError(f"{source}: NaN or missing ego pose at t = {float(t[bad][0]):.6f} s")
-        t, first = np.unique(t, return_index=True)  # sorted, duplicate timestamps dropped
-        self.t, self.xy, self.yaw = t, xy[first], np.unwrap(yaw[first])
-        self.source = source
-
-    def covers(self, t0: float, t1: float) -> bool:
-        return len(self.t) > 1 and t0 >= self.t[0] - TIME_EPS and t1 <= self.t[-1] + TIME_EPS
-
-    def at(self, times) -> tuple[np.ndarray, np.ndarray]:
-        """Positions (n, 2) and yaws (n,) at `times`, clamped to the track's ends."""
-        times = np.atleast_1d(np.asarray(times, dtype=np.float64))
-        xy = np.stack([np.interp(times, self.t, self.xy[:, i]) for i in (0, 1)], -1)
-        return xy, np.interp(times, self.t, self.yaw)
-
-    def pose(self, t: float) -> tuple[float, float, float]:
-        xy, yaw = self.at(t)
-        return float(xy[0, 0]), float(xy[0, 1]), float(yaw[0])
-
-    def speed(self, t: float) -> float:
-        a = max(t - SPEED_HALF_WINDOW, self.t[0])
-        b = min(t + SPEED_HALF_WINDOW, self.t[-1])
-        if b <= a:
-            return 0.0
-        xy, _ = self.at([a, b])
-        return float(np.linalg.norm(xy[1] - xy[0]) / (b - a))
 
 
 @dataclass

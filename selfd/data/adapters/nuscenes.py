@@ -23,8 +23,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from selfd.data.adapters.common import (BoxTrack, Episode, Frame, Horizon, PoseTrack, episode_samples,
-                                        labelled_frames, read_bytes, require_dir, yaw_from_quaternion)
+from selfd.core.tracks import Horizon, PoseTrack
+from selfd.data.adapters.common import (BoxTrack, Episode, Frame, episode_samples, labelled_frames,
+                                        read_bytes, require_dir, yaw_from_quaternion)
 from selfd.data.schema import DT, K, Sample
 from selfd.errors import SelfdError
 

@@ -24,9 +24,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
-from selfd.data.adapters.common import (BoxTrack, Episode, Frame, Horizon, PoseTrack, boxes_to_world,
-                                        episode_samples, labelled_frames, require_dir, thin_frames,
-                                        yaw_from_matrix)
+from selfd.core.tracks import Horizon, PoseTrack
+from selfd.data.adapters.common import (BoxTrack, Episode, Frame, boxes_to_world, episode_samples,
+                                        labelled_frames, require_dir, thin_frames, yaw_from_matrix)
 from selfd.data.schema import DT, K, Sample
 from selfd.errors import SelfdError
 
