@@ -51,10 +51,20 @@ class PoseTrack:
         xy, yaw = self.at(t)
         return float(xy[0, 0]), float(xy[0, 1]), float(yaw[0])
 
+    def _window(self, t: float) -> tuple[float, float]:
+        return max(t - SPEED_HALF_WINDOW, self.t[0]), min(t + SPEED_HALF_WINDOW, self.t[-1])
+
     def speed(self, t: float) -> float:
-        a = max(t - SPEED_HALF_WINDOW, self.t[0])
-        b = min(t + SPEED_HALF_WINDOW, self.t[-1])
+        a, b = self._window(t)
         if b <= a:
             return 0.0
         xy, _ = self.at([a, b])
         return float(np.linalg.norm(xy[1] - xy[0]) / (b - a))
+
+    def yaw_rate(self, t: float) -> float:
+        """rad/s over the speed's window, + turns left."""
+        a, b = self._window(t)
+        if b <= a:
+            return 0.0
+        _, yaw = self.at([a, b])
+        return float((yaw[1] - yaw[0]) / (b - a))

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from selfd.core.tracks import SPEED_HALF_WINDOW, Horizon, PoseTrack
+from selfd.core.tracks import Horizon, PoseTrack
 from selfd.data.schema import FORWARD, command_from_waypoints, to_ego_frame
 from selfd.data.store import Store
 from selfd.errors import SelfdError
@@ -45,11 +45,8 @@ def track_labels(track: PoseTrack, t: float, horizon: Horizon) -> tuple[float, f
     steps = horizon.dt * np.arange(1, horizon.k + 1)
     xy, _ = track.at(t + steps)
     waypoints = to_ego_frame(xy, track.pose(t)).astype(np.float32)
-    a, b = max(t - SPEED_HALF_WINDOW, track.t[0]), min(t + SPEED_HALF_WINDOW, track.t[-1])
-    _, yaw = track.at([a, b])
-    yaw_rate = float((yaw[1] - yaw[0]) / (b - a)) if b > a else 0.0
-    return (track.speed(t), yaw_rate, waypoints, command_from_waypoints(waypoints, horizon.command_threshold),
-            track.covers(t, t + steps[-1]))
+    command = command_from_waypoints(waypoints, horizon.command_threshold)
+    return track.speed(t), track.yaw_rate(t), waypoints, command, track.covers(t, t + steps[-1])
 
 
 def video_root(store: Store, root=None) -> Path:
