@@ -15,6 +15,11 @@ from selfd.data.store import Store
 from selfd.errors import SelfdError
 
 
+def dataset_label(dataset, fallback) -> str:
+    """What an error message calls `dataset`: its store's path (SampleDataset), else `fallback`."""
+    return str(getattr(getattr(dataset, "store", None), "path", None) or fallback)
+
+
 class SampleDataset(Dataset):
     """Samples of `store` (all, or `indices` in the given order).
 

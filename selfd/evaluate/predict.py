@@ -7,8 +7,8 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from selfd.core.device import resolve_device
+from selfd.data.dataset import dataset_label
 from selfd.errors import SelfdError
-from selfd.train.loop import dataset_label
 
 
 def predict(model: torch.nn.Module, dataset, batch_size: int = 64, device: str = "auto",

@@ -25,6 +25,7 @@ import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 
+from selfd.data.dataset import dataset_label
 from selfd.errors import SelfdError
 from selfd.train.augment import AugmentConfig, photometric
 from selfd.train.checkpoint import FINAL, final_state, load_model_weights, save_checkpoint
@@ -60,11 +61,6 @@ class TrainResult:
     history: list[dict[str, float]]  # per epoch: mean of each loss_fn metric over its steps (HistoryHook)
     samples_per_s: float  # this call's global samples over its wall time
     steps: int  # global steps done in total (also those before a resume)
-
-
-def dataset_label(dataset, fallback) -> str:
-    """What an error message calls `dataset`: its store's path (SampleDataset), else `fallback`."""
-    return str(getattr(getattr(dataset, "store", None), "path", None) or fallback)
 
 
 LR_SCHEDULES = ("constant", "cosine")
