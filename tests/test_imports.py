@@ -1,13 +1,17 @@
 """The house plan as a test (docs/ARCHITECTURE.md, Layers): every module under selfd/ is parsed
 with ast and each of its imports of selfd (lazy and type-only ones too) becomes an edge of the
-package graph. The graph has no cycle, and no package imports a floor above its own.
+package graph. The graph has no cycle, and every import goes down a floor: none goes up, and
+none goes sideways to another package on its own floor (what two packages both need lives
+below them, as the camera, the device and the pose tracks live in selfd/core).
 
-Floors, lowest first; a package imports its own floor and those below:
+Floors, lowest first; a package imports its own modules and the floors below:
 
-    core (selfd/core, errors, process)
+    errors
+    core (selfd/core), process            the shared vocabulary; core imports only errors
     world, data/adapters                  the sources
     data (store, pseudo, dataset, prepare)
-    models, labelers, train, evaluate, vo
+    models, vo                            the planner; visual odometry of a store's videos
+    labelers, train, evaluate             what uses a planner (labelers: VO too) on the data
     stages
     cache, tracking                       services over the stage cache and MLflow
     sweep
@@ -27,9 +31,8 @@ from pathlib import Path
 import selfd
 
 ROOT = Path(selfd.__file__).parent
-FLOORS = [("core", "errors", "process"), ("world", "data.adapters"), ("data",),
-          ("models", "labelers", "train", "evaluate", "vo"), ("stages",), ("cache", "tracking"), ("sweep",),
-          ("report",), ("cli",)]
+FLOORS = [("errors",), ("core", "process"), ("world", "data.adapters"), ("data",), ("models", "vo"),
+          ("labelers", "train", "evaluate"), ("stages",), ("cache", "tracking"), ("sweep",), ("report",), ("cli",)]
 FLOOR = {unit: i for i, units in enumerate(FLOORS) for unit in units}
 # modules kept at an old import path that only re-export a ground-floor module
 ALIASES = {"selfd.data.schema": "core"}
@@ -94,9 +97,19 @@ def test_every_package_has_a_floor():
     assert units <= set(FLOOR), f"packages without a floor in FLOORS: {sorted(units - set(FLOOR))}"
 
 
-def test_no_import_goes_up_a_floor():
-    wrong = [f"{f}:{line} ({src} imports {dst}, floor {FLOOR[dst]} above {FLOOR[src]})"
-             for f, line, src, dst in edges() if FLOOR[dst] > FLOOR[src] and (src, dst) not in KNOWN]
+def against_floors(found: list[tuple[str, int, str, str]]) -> list[str]:
+    """The imports of `found` (as edges() gives them) that go up a floor or sideways on one."""
+    wrong = []
+    for f, line, src, dst in found:
+        if FLOOR[dst] >= FLOOR[src] and (src, dst) not in KNOWN:
+            up = FLOOR[dst] > FLOOR[src]
+            where = f"floor {FLOOR[dst]} above {FLOOR[src]}" if up else f"both on floor {FLOOR[src]}"
+            wrong.append(f"{f}:{line} ({src} imports {dst}, {where})")
+    return wrong
+
+
+def test_every_import_goes_down_a_floor():
+    wrong = against_floors(edges())
     assert not wrong, "imports against the floors:\n" + "\n".join(wrong)
 
 
@@ -130,10 +143,13 @@ def test_the_package_graph_has_no_cycle():
 
 
 def test_the_checks_can_fail():
-    """The cycle finder finds a planted cycle, and an upward import is an upward import."""
+    """The cycle finder finds a planted cycle; planted imports up a floor and sideways fail."""
     assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == ["a", "b", "c", "a"]
     assert find_cycle({"a": {"b"}, "b": {"c"}}) is None
     assert FLOOR[unit("selfd.sweep.single")] > FLOOR[unit("selfd.train.loop")]
+    planted = [("vo/x.py", 1, "vo", "labelers"), ("evaluate/x.py", 2, "evaluate", "train"),
+               ("core/x.py", 3, "core", "process"), ("labelers/x.py", 4, "labelers", "vo")]
+    assert [w.split(" ")[0] for w in against_floors(planted)] == ["vo/x.py:1", "evaluate/x.py:2", "core/x.py:3"]
     assert unit("selfd.train.__main__") == "cli" and unit("selfd.data.adapters.waymo") == "data.adapters"
 
 
