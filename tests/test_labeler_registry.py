@@ -24,7 +24,7 @@ from selfd.labelers import LABELERS, Labeler, LabelerConfig, get_labeler, label,
 from selfd.models import PlannerConfig, build_planner
 from selfd.stages import Node
 from selfd.stages.label import FIGURE
-from selfd.sweep import recipes
+from selfd.sweep import cell_log, recipes
 from selfd.sweep.cells import expand
 
 W, H = 64, 36
@@ -112,6 +112,7 @@ def test_a_registered_labeler_is_found_by_name_and_shapes_the_recipe(tiny, selfd
     node = nodes["label.1"]
     assert node.inputs == {"frames": nodes["prepare.web.train"].ref, "prior": nodes["prepare.nuscenes_boston.train"].ref}
     assert node.config["labeler"]["name"] == TINY and (node, FIGURE) in plan.artifacts
+    assert cell_log._belongs(node, FIGURE)  # the registry's whatifs, not a "whatif_" name, logs the figure
     # label() hands it what it declared, and only that
     frames, source = write_store(tmp_path / "web", 6, False), write_store(tmp_path / "src", 8, True)
     labels = label("not a teacher", frames, LabelerConfig(name=TINY), tmp_path / "pl", prior=source)

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from selfd.errors import SelfdError
+from selfd.labelers.registry import get_labeler
 from selfd.stages import METRICS, Cache, Node
 from selfd.stages.evaluate import SCENES
 from selfd.stages.label import FIGURE
@@ -63,7 +64,7 @@ def cell_tags(cell: Cell) -> dict[str, str]:
 
 def _belongs(node: Node, name: str) -> bool:
     """A label stage draws its figure for every labeler; only a what-if one's shows what-ifs."""
-    return name != FIGURE or node.config["labeler"]["name"].startswith("whatif_")
+    return name != FIGURE or get_labeler(node.config["labeler"]["name"]).whatifs
 
 
 def sweep_config(cells: list[Cell]) -> dict:
