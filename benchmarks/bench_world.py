@@ -16,7 +16,7 @@ from selfd.world.presets import get_preset
 def render_rate(time_of_day: str, weather: str) -> tuple[float, int]:
     """Frames/s of one core over a real town scene; also the number of boxes in the scene."""
     view = setup_scene(SplitSpec("nuscenes_boston", image_size=(200, 112)), 0)
-    view.appearance = replace(view.appearance, time_of_day=time_of_day, weather=weather)
+    view.look = replace(view.look, appearance=replace(view.appearance, time_of_day=time_of_day, weather=weather))
     steps = frame_steps(get_preset("nuscenes_boston"), fps=10.0)
     counter = iter(range(10**9))
 
