@@ -117,11 +117,13 @@ class Planner(nn.Module):
     def query(self, image: torch.Tensor, speeds: torch.Tensor, commands: torch.Tensor):
         """What-if queries: S (speed, command) pairs per frame, (B, S) each -> waypoints
         (B, S, K, 2) and quality sigma = sigmoid(logit) (B, S). The backbone runs once per
-        frame; only the heads see the S-fold batch. Call in eval mode."""
-        b, s = speeds.shape
-        features = self.encode(image).repeat_interleave(s, 0)
-        out = self.decode(features, speeds.reshape(-1), commands.reshape(-1))
-        return out["waypoints"].view(b, s, self.cfg.k, 2), torch.sigmoid(out["quality_logit"]).view(b, s)
+        frame; the heads run once per query on the frames' batch (one decode of the S-fold
+        batch ran 1.7x slower than S of these on a 2-core CPU: benchmarks/bench_labelers.py).
+        Call in eval mode."""
+        features = self.encode(image)
+        outs = [self.decode(features, speeds[:, j], commands[:, j]) for j in range(speeds.shape[1])]
+        return (torch.stack([o["waypoints"] for o in outs], 1),
+                torch.sigmoid(torch.stack([o["quality_logit"] for o in outs], 1)))
 
 
 def tile_branches(x: torch.Tensor, branches: int) -> torch.Tensor:
