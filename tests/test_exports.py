@@ -213,6 +213,20 @@ def test_a_key_the_code_added_later_is_no_variant():
     assert sorted(shown["report_row"]) == ["bev", "bev", "bev (train.lr=0.0003)"]
 
 
+def test_a_config_key_no_stage_reads_is_no_variant():
+    """Seed 0 logged again after a profile default its stages never read changed: the same stage
+    keys, so one cell (the latest); another stage key is a variant, as is a run without stage tags."""
+    runs = _fake_runs(["0.001", "0.001", "0.001"], "bev").assign(**{"tags.seed": ["0", "1", "0"]})
+    runs["params.seed"] = runs["tags.seed"]
+    runs["params.closed_loop.record"] = ["0", "0", "1"]
+    runs["tags.stage.train"] = ["k0", "k1", "k0"]
+    shown, notes = resolve_variants(runs, BY_NAME["architecture"])
+    assert sorted(shown["run_id"]) == ["r1", "r2"] and set(shown["report_row"]) == {"bev"} and notes == []
+    for train in (["k0", "k1", "k2"], ["k0", "k1", None]):
+        shown, notes = resolve_variants(runs.assign(**{"tags.stage.train": train}), BY_NAME["architecture"])
+        assert sorted(shown["report_row"]) == ["bev", "bev", "bev (closed_loop.record=1)"], train
+
+
 def test_the_committed_reports_survive_a_smoke_run(db, tmp_path):
     """`make report` on a fresh clone after a smoke sweep: the committed reports/ byte-identical."""
     out = tmp_path / "reports"

@@ -19,6 +19,7 @@ CELL = ROW + [DIGEST, "tags.seed"]  # what one report cell-value is
 REFERENCE = "reference"             # the sweep's tag: "false" on a cell a command-line override changed
 REPORT_ROW = "report_row"           # the row a run is shown in: its row, or a labelled variant
 MAX_DIFF = 3                        # params named in a variant's label
+STAGE_TAG = "tags.stage."           # the sweep's tag per stage of a cell: its stage key
 
 
 def params_of(run: pd.Series) -> dict[str, str]:
@@ -103,12 +104,29 @@ def _shared_keys_digest(runs: pd.DataFrame) -> pd.DataFrame:
     return latest_per_cell(runs.assign(**{DIGEST: digests})).reset_index(drop=True)
 
 
+def _same_stages_digest(runs: pd.DataFrame) -> pd.DataFrame:
+    """A run whose stage keys (tags stage.<role>) are those of an earlier run of its row and seed
+    computed the same numbers: it takes that run's DIGEST, so it is that cell logged again, not
+    a variant, though its config differs in a key none of the table's stages reads (e.g. a
+    profile default changed since)."""
+    stages = sorted(c for c in runs.columns if c.startswith(STAGE_TAG))
+    ident = ROW + ["tags.seed"]
+    if runs.empty or not stages or not set(ident) <= set(runs.columns):
+        return runs
+    digests, first = runs[DIGEST].copy(), {}
+    for i, run in runs[runs[ident].notna().all(axis=1)].sort_values("start_time", kind="stable").iterrows():
+        keys = tuple((c, run[c]) for c in stages if isinstance(run[c], str))
+        if keys:
+            digests[i] = first.setdefault((*run[ident], keys), digests[i])
+    return latest_per_cell(runs.assign(**{DIGEST: digests})).reset_index(drop=True)
+
+
 def resolve_variants(runs: pd.DataFrame, spec: TableSpec) -> tuple[pd.DataFrame, list[str]]:
     """The latest run per cell, each with the row it is shown in (REPORT_ROW): runs whose config
     differs from their row's (see _main_digest) are never averaged into it. They become a row
     "<row> (<diff>)" of their own, or, where rows are not named rows (hours, datasets), are left
     out. Returns the runs and one note per variant."""
-    runs = _shared_keys_digest(latest_per_cell(runs).reset_index(drop=True))
+    runs = _same_stages_digest(_shared_keys_digest(latest_per_cell(runs).reset_index(drop=True)))
     if runs.empty or not set(ROW) <= set(runs.columns):
         return runs, []
     runs = runs.assign(**{REPORT_ROW: runs["tags.row"]})
