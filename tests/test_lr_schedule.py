@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from conftest import torch_threads
 from test_train import FailAt, ToyPlanner, run_toy, same_weights
 
 from selfd.errors import SelfdError
@@ -36,9 +37,12 @@ def torch_cosine(steps: int) -> list[float]:
 
 @pytest.fixture(scope="module")
 def cosine(tmp_path_factory):
+    """The uninterrupted run, on one thread as the tests comparing with it (a module fixture runs
+    before the function fixture one_thread, and another thread count rounds differently)."""
     record = RecordLr()
-    model, _ = run_toy(tmp_path_factory.mktemp("cosine"), hooks=[record], epochs=EPOCHS, lr=LR,
-                       lr_schedule="cosine")
+    with torch_threads(1):
+        model, _ = run_toy(tmp_path_factory.mktemp("cosine"), hooks=[record], epochs=EPOCHS, lr=LR,
+                           lr_schedule="cosine")
     return model, record.lrs
 
 

@@ -169,19 +169,24 @@ import sys
 sys.path.insert(0, {tests!r})
 from test_train import AugmentConfig, ToyPlanner, run_toy
 
-run_toy(sys.argv[1], model=ToyPlanner(dropout=0.0), augment=AugmentConfig(enabled=False), batch_size=8)
+max_steps = int(sys.argv[2]) if len(sys.argv) > 2 else None
+run_toy(sys.argv[1], model=ToyPlanner(dropout=0.0), augment=AugmentConfig(enabled=False), batch_size=8,
+        max_steps=max_steps)
 """
 
 
-def test_ddp_two_processes_match_one(tmp_path):
+def test_ddp_two_processes_resumed_match_one(tmp_path):
+    """Two ranks stopped mid-epoch 2 (max_steps 7 of 10) and resumed from last.pt end where one
+    uninterrupted process does: weights and every epoch's mean loss (over steps and ranks)."""
     # No dropout or augmentation: their draws are seeded per rank, so they differ from one process's
     # (the toy has no BatchNorm either; BN statistics are per rank under DDP).
     script = tmp_path / "ddp.py"
     script.write_text(DDP_SCRIPT.format(tests=str(TESTS)))
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
            str(script), str(tmp_path / "ddp")]
-    proc = subprocess.run(cmd, env=_env(), capture_output=True, timeout=180)
-    assert proc.returncode == 0, proc.stderr.decode()[-3000:]
+    for extra in (["7"], []):
+        proc = subprocess.run(cmd + extra, env=_env(), capture_output=True, timeout=180)
+        assert proc.returncode == 0, proc.stderr.decode()[-3000:]
     single, res = run_toy(tmp_path / "one", model=ToyPlanner(dropout=0.0),
                           augment=AugmentConfig(enabled=False))
     ddp = load_checkpoint(tmp_path / "ddp" / "model.pt")

@@ -114,13 +114,14 @@ def _as_dict(obj) -> dict | None:
     return dataclasses.asdict(obj) if dataclasses.is_dataclass(obj) else None
 
 
-def training_state(state: LoopState) -> dict:
+def training_state(state: LoopState, sums: dict[str, float]) -> dict:
     """What last.pt holds: enough to continue the loop exactly where it stopped. Its history is
-    the finished epochs' (a partial epoch's mean is made again from its sums)."""
+    the finished epochs' (a partial epoch's mean is made again from `sums`, the current epoch's
+    step metrics summed over ranks)."""
     return {"model": state.model.state_dict(), "optimizer": state.optimizer.state_dict(),
             "config": dataclasses.asdict(state.cfg), "loss_config": _as_dict(state.loss_cfg),
             "n_samples": state.n_samples, "epoch": state.epoch, "epoch_step": state.epoch_step,
-            "step": state.step, "sums": dict(state.sums), "history": list(state.history[:state.epoch]),
+            "step": state.step, "sums": dict(sums), "history": list(state.history[:state.epoch]),
             "rng": rng_state()}
 
 
@@ -144,5 +145,7 @@ def restore_training_state(state: LoopState, path: Path) -> None:
                               "use a new output directory")
     state.optimizer.load_state_dict(ckpt["optimizer"])
     state.epoch, state.epoch_step, state.step = ckpt["epoch"], ckpt["epoch_step"], ckpt["step"]
-    state.sums, state.history = dict(ckpt["sums"]), list(ckpt["history"])
+    # the sums are over ranks: rank 0 carries them on, the others start from zero
+    state.sums = {k: v if state.is_main else 0.0 for k, v in ckpt["sums"].items()}
+    state.history = list(ckpt["history"])
     set_rng_state(ckpt["rng"])

@@ -83,9 +83,13 @@ class CheckpointHook(Hook):
 
     @staticmethod
     def save(state: LoopState) -> None:
+        """A collective (every rank saves at the same steps): rank 0 writes the epoch's sums over
+        all ranks, since its own are only its share of them."""
         state.sync()  # every step's metrics checked and summed
+        keys = sorted(state.sums)
+        total = all_reduce_sum(torch.tensor([state.sums[k] for k in keys], dtype=torch.float64), state.ctx)
         if state.is_main:
-            save_checkpoint(training_state(state), state.out_dir / LAST)
+            save_checkpoint(training_state(state, dict(zip(keys, total.tolist()))), state.out_dir / LAST)
 
 
 class ProgressHook(Hook):
