@@ -1,9 +1,12 @@
 """Closed-loop simulation rate with a planner in the loop vs the planner's own inference rate.
 
-Town 2 of the nocrash_regular suite (regular traffic), day_clear, the laptop profile's planner
-(bev_multi, ResNet-18, 128 x 72, untrained: its timing does not depend on its weights),
-policy at 10 Hz (every simulator step). The simulator's share of a step is everything but
-the policy (rendering, controller, traffic, scoring); the design's target is <= 20 %.
+Town 2 of the nocrash_regular suite (regular traffic), day_clear, policy at 10 Hz (every
+simulator step), batch 1. The simulator's share of a step is everything but the policy
+(rendering, controller, traffic, scoring); the design's target (<= 20 %) is set for a
+ResNet-18 planner at 128 x 72 (bev_multi, untrained: its timing does not depend on its
+weights). The laptop profile's narrow planner (resnet18_w16 at 96 x 54, 1/16 of the FLOPs)
+is measured too: with it the simulator is most of a closed-loop step, which sets Table 5's
+wall time.
 """
 from __future__ import annotations
 
@@ -19,6 +22,7 @@ from selfd.models.planner import PlannerConfig, build_planner
 from selfd.world.render import Renderer
 
 SIZE = (128, 72)
+LAPTOP_SIZE = (96, 54)
 STEPS = 400  # simulator steps measured per configuration
 
 
@@ -37,30 +41,37 @@ def _loop(policy, camera, cfg: ClosedLoopConfig) -> tuple[float, float, int]:
     return policy_s, sim_s, steps
 
 
-def run() -> list[Result]:
+def _share(backbone: str, size: tuple[int, int], cfg: ClosedLoopConfig) -> tuple[float, float, float]:
+    """(planner calls/s alone, closed-loop steps/s, simulator share) of a planner."""
     torch.manual_seed(0)
-    model = build_planner(PlannerConfig(kind="bev_multi", backbone="resnet18", image_size=SIZE))
+    model = build_planner(PlannerConfig(kind="bev_multi", backbone=backbone, image_size=size))
     policy = planner_policy(model, "cpu")
-    camera = NOCRASH_REGULAR.camera(*SIZE)
-    image = np.random.default_rng(0).integers(0, 256, (SIZE[1], SIZE[0], 3), dtype=np.uint8)
+    image = np.random.default_rng(0).integers(0, 256, (size[1], size[0], 3), dtype=np.uint8)
 
     def one_call() -> int:
         policy(image, 5.0, 1)
         return 1
 
     infer = rate(one_call, min_seconds=3.0, warmup=3)
-    cfg = ClosedLoopConfig(max_stopped_s=10.0)  # an untrained planner may stand: move on to the next route
     start = time.perf_counter()
-    policy_s, sim_s, steps = _loop(policy, camera, cfg)
-    wall = time.perf_counter() - start
-    share = sim_s / (sim_s + policy_s)
+    policy_s, sim_s, steps = _loop(policy, NOCRASH_REGULAR.camera(*size), cfg)
+    return infer, steps / (time.perf_counter() - start), sim_s / (sim_s + policy_s)
+
+
+def run() -> list[Result]:
+    cfg = ClosedLoopConfig(max_stopped_s=10.0)  # an untrained planner may stand: move on to the next route
+    infer, steps, share = _share("resnet18", SIZE, cfg)
+    _, laptop_steps, laptop_share = _share("resnet18_w16", LAPTOP_SIZE, cfg)
     _, alone_s, alone_steps = _loop(lambda im, v, c: np.column_stack([np.arange(1, 6) * 2.5, np.zeros(5)]),
-                                    camera, cfg)
+                                    NOCRASH_REGULAR.camera(*SIZE), cfg)
     note = (f"Town 2, {NOCRASH_REGULAR.town('town2').n_traffic} vehicles, {SIZE[0]}x{SIZE[1]}, "
             f"torch threads {torch.get_num_threads()}")
+    laptop = f"resnet18_w16 {LAPTOP_SIZE[0]}x{LAPTOP_SIZE[1]} (the laptop profile's planner), batch 1"
     return [
         Result("planner inference alone (batch 1)", infer, "calls/s", note="bev_multi resnet18, untrained"),
-        Result("closed-loop steps with the planner", steps / wall, "steps/s", note=note),
+        Result("closed-loop steps with the planner", steps, "steps/s", note=note),
         Result("simulator share of a closed-loop step", 100 * share, "%", target="<= 20", note=note),
         Result("simulator alone (render, control, traffic, scoring)", alone_steps / alone_s, "steps/s", note=note),
+        Result("closed-loop steps, laptop planner", laptop_steps, "steps/s", note=laptop),
+        Result("simulator share, laptop planner", 100 * laptop_share, "%", note=laptop),
     ]

@@ -27,13 +27,14 @@ def _iso(t: float) -> str:
     return datetime.fromtimestamp(t, timezone.utc).isoformat(timespec="seconds")
 
 
-def _entry(cache: Cache, node: Node, end: float, wall_s: float, files: dict) -> None:
+def _entry(cache: Cache, node: Node, end: float, wall_s: float, files: dict, threads: int = 2) -> None:
     folder = cache.path(node.ref)
     for name, content in files.items():
         (folder / name).parent.mkdir(parents=True, exist_ok=True)
         data = content if isinstance(content, bytes) else json.dumps(content).encode()
         (folder / name).write_bytes(data)
-    (folder / MANIFEST).write_text(json.dumps({"created": _iso(end), "wall_s": wall_s}))
+    (folder / MANIFEST).write_text(json.dumps({"created": _iso(end), "wall_s": wall_s, "host": "box",
+                                               "runtime": {"threads": threads}}))
 
 
 def _store(source: str, split: str, labelled: int) -> dict:
@@ -53,7 +54,7 @@ def _cell(cache: Cache, labeler: str, row: str) -> Cell:
     evaluate = Node("evaluate", {"target": "nuscenes_singapore", "row": row}, {"model": teacher.ref})
     _entry(cache, source, NOW - 3600, 5.0, _store("nuscenes_boston", "train", 16))
     _entry(cache, web, NOW - 3600, 5.0, _store("web", "train", 0))
-    _entry(cache, teacher, NOW + 40, 30.0, {"history.json": {"history": HISTORY, "steps": 30}})
+    _entry(cache, teacher, NOW + 40, 30.0, {"history.json": {"history": HISTORY, "steps": 30}}, threads=1)
     _entry(cache, labels, NOW + 50, 10.0, {"whatif.png": b"\x89PNG fake", "labels/manifest.json": {
         "labeler": {"name": labeler}, "digest": "cd" * 32, "kept_fraction": 1.0, "counts": {"labels": 160},
         "source": {"samples": 16, "digest": "ab" * 32}}})
@@ -135,6 +136,12 @@ def test_configs_command_and_git_tags(logged):
         if dirty is not None:  # selfd runs from its repository
             assert re.fullmatch(r"[0-9a-f]{40}", tags["mlflow.source.git.commit"])
             assert tags[DIRTY_TAG] == str(dirty).lower()
+
+
+def test_the_threads_and_hosts_of_its_stages_are_tags(logged):
+    """CPU sums round by thread count: the run says with which its stages were computed."""
+    tags = _child(logged[0], "whatif").data.tags
+    assert (tags["stage_threads"], tags["stage_hosts"]) == ("1,2", "box")
 
 
 def test_the_whatif_figure_only_for_a_whatif_labeler(logged):

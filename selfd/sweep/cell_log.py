@@ -14,7 +14,7 @@ from selfd.stages.evaluate import SCENES
 from selfd.stages.label import FIGURE
 from selfd.sweep.cells import Cell
 from selfd.sweep.executors import describe
-from selfd.tracking.details import cell_curves, cell_datasets, cell_span, stage_seconds
+from selfd.tracking.details import cell_curves, cell_datasets, cell_span, stage_runtime, stage_seconds
 
 
 class CellFailed(SelfdError):
@@ -84,6 +84,7 @@ def log_cell(tracker, parent: str, cell: Cell, cache: Cache, error: str | None, 
         with tracker.cell(parent, cell.run_name, cell.identity, cell_tags(cell),
                           span=cell_span(nodes.values(), cache, since)) as run:
             run.log_config(cell.config)
+            run.set_tags(stage_runtime(nodes.values(), cache))
             run.log_datasets(cell_datasets(nodes, cache))
             run.log_curves(cell_curves(nodes, cache))
             if error:

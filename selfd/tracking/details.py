@@ -43,6 +43,16 @@ def stage_seconds(roles: dict, cache) -> dict[str, float]:
             for role, n in roles.items() if cache.complete(n.ref)}
 
 
+def stage_runtime(nodes, cache) -> dict[str, str]:
+    """Tags `stage_threads` and `stage_hosts`: the torch threads and hosts the cell's stages were
+    computed with (their manifests). CPU sums round by thread count, so a stage key computed with
+    other threads gives other numbers; these tags say which runs share a setting."""
+    runtimes = [(cache.manifest(n.ref).get("runtime", {}), cache.manifest(n.ref).get("host", "unknown"))
+                for n in nodes if cache.complete(n.ref)]
+    threads = sorted({str(r.get("threads", "unknown")) for r, _ in runtimes})
+    return {"stage_threads": ",".join(threads), "stage_hosts": ",".join(sorted({h for _, h in runtimes}))}
+
+
 def _key(role: str) -> str:
     return role.replace("/", "_")  # metric names have exactly two parts: the report reads three
 
