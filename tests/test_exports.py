@@ -222,6 +222,10 @@ def test_a_config_key_no_stage_reads_is_no_variant():
     runs["tags.stage.train"] = ["k0", "k1", "k0"]
     shown, notes = resolve_variants(runs, BY_NAME["architecture"])
     assert sorted(shown["run_id"]) == ["r1", "r2"] and set(shown["report_row"]) == {"bev"} and notes == []
+    runs["params.closed_loop.record"] = ["0", "1", "1"]  # seed 1 only under the new default: still one row
+    shown, notes = resolve_variants(runs, BY_NAME["architecture"])
+    assert sorted(shown["run_id"]) == ["r1", "r2"] and set(shown["report_row"]) == {"bev"} and notes == []
+    runs["params.closed_loop.record"] = ["0", "0", "1"]
     for train in (["k0", "k1", "k2"], ["k0", "k1", None]):
         shown, notes = resolve_variants(runs.assign(**{"tags.stage.train": train}), BY_NAME["architecture"])
         assert sorted(shown["report_row"]) == ["bev", "bev", "bev (closed_loop.record=1)"], train

@@ -105,19 +105,22 @@ def _shared_keys_digest(runs: pd.DataFrame) -> pd.DataFrame:
 
 
 def _same_stages_digest(runs: pd.DataFrame) -> pd.DataFrame:
-    """A run whose stage keys (tags stage.<role>) are those of an earlier run of its row and seed
-    computed the same numbers: it takes that run's DIGEST, so it is that cell logged again, not
-    a variant, though its config differs in a key none of the table's stages reads (e.g. a
-    profile default changed since)."""
+    """Runs of one row and seed with the same stage keys (tags stage.<role>) computed the same
+    numbers: one cell logged again, not variants, though their configs differ in a key none of
+    the table's stages reads (e.g. a profile default changed since). They share the DIGEST of
+    theirs that most runs of the row have (the latest on a tie), so they stay seeds of the row."""
     stages = sorted(c for c in runs.columns if c.startswith(STAGE_TAG))
     ident = ROW + ["tags.seed"]
     if runs.empty or not stages or not set(ident) <= set(runs.columns):
         return runs
-    digests, first = runs[DIGEST].copy(), {}
-    for i, run in runs[runs[ident].notna().all(axis=1)].sort_values("start_time", kind="stable").iterrows():
-        keys = tuple((c, run[c]) for c in stages if isinstance(run[c], str))
-        if keys:
-            digests[i] = first.setdefault((*run[ident], keys), digests[i])
+    digests, groups = runs[DIGEST].copy(), {}
+    for i, run in runs[runs[ident].notna().all(axis=1)].iterrows():
+        if keys := tuple((c, run[c]) for c in stages if isinstance(run[c], str)):
+            groups.setdefault((*run[ident], keys), []).append(i)
+    counts = runs.groupby(ROW + [DIGEST]).size()
+    for (*row, _, _), members in groups.items():
+        rank = {runs.at[i, DIGEST]: (counts[(*row, runs.at[i, DIGEST])], runs.at[i, "start_time"]) for i in members}
+        digests[members] = max(rank, key=rank.get)
     return latest_per_cell(runs.assign(**{DIGEST: digests})).reset_index(drop=True)
 
 
