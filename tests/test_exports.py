@@ -20,7 +20,7 @@ from selfd.report.aggregate import config_diff, resolve_variants
 from selfd.report.build import DEFAULT_PROFILE, TABLE_DIR, build_report
 from selfd.report.layouts import BY_NAME
 from selfd.tracking import Tracker, load_runs
-from selfd.tracking.export import export_runs, read_export
+from selfd.tracking.export import export_runs, read_export, write_export
 
 TABLES = """name: architecture
 rows: {cil_baseline: [], bev_command_speed: []}
@@ -169,6 +169,19 @@ def test_bad_export_line_names_file_and_line(tmp_path):
     path.parent.mkdir()
     path.write_text('{"run_id": "a", "tags": {}, "params": {}, "metrics": {}}\n{"run_id": 3}\n')
     with pytest.raises(SelfdError, match=r"architecture.jsonl:2: run record without run_id, tags"):
+        read_export(path)
+
+
+def test_scenes_repeated_under_a_subset_are_written_once_and_read_back_whole(tmp_path):
+    a, b = {"ade": 1.25, "n": 8}, {"ade": 0.5, "n": 8}
+    scenes = {"waymo": {"all": {"s0": a, "s1": b}, "night": {"s1": b}, "rain": {"s0": {"ade": 2.0, "n": 4}}}}
+    record = {"run_id": "r", "tags": {}, "params": {}, "metrics": {}, "scenes": scenes}
+    path = tmp_path / "t.jsonl"
+    write_export(path, [record])
+    assert json.loads(path.read_text())["scenes"]["waymo"]["night"] == {"s1": None}  # same as under all
+    assert read_export(path) == [record]
+    path.write_text('{"run_id": "r", "tags": {}, "params": {}, "metrics": {}, "scenes": {"waymo": {"night": {"s1": null}}}}\n')
+    with pytest.raises(SelfdError, match=r"t.jsonl:1: malformed scenes"):
         read_export(path)
 
 

@@ -16,6 +16,7 @@ from selfd.errors import SelfdError
 from selfd.tracking.reader import run_records, table_names
 
 RUNS_DIR = "reports/runs"
+ALL = "all"  # the subset of every scene of a target
 _FIELDS = {"run_id": str, "tags": dict, "params": dict, "metrics": dict}
 
 
@@ -27,10 +28,26 @@ def _order(record: dict):
     return record.get("start_time") or 0, record["run_id"]
 
 
+def _pack_scenes(scenes: dict) -> dict:
+    """A subset's per-scene values that equal the scene's under "all" (a scene is in one
+    condition subset: all of them, in practice) are written as null: the file shrinks ~3x."""
+    return {target: {subset: table if subset == ALL else
+                     {scene: None if subsets.get(ALL, {}).get(scene) == v else v for scene, v in table.items()}
+                     for subset, table in subsets.items()}
+            for target, subsets in scenes.items()}
+
+
+def _unpack_scenes(scenes: dict) -> dict:
+    return {target: {subset: {scene: subsets[ALL][scene] if v is None else v for scene, v in table.items()}
+                     for subset, table in subsets.items()}
+            for target, subsets in scenes.items()}
+
+
 def _line(record: dict) -> str:
-    """One record as stable JSON (JSON has no NaN: a subset without samples is left out)."""
+    """One record as stable, compact JSON (JSON has no NaN: a subset without samples is left out)."""
     metrics = {k: v for k, v in record["metrics"].items() if math.isfinite(v)}
-    return json.dumps(record | {"metrics": metrics}, sort_keys=True, allow_nan=False)
+    packed = {"scenes": _pack_scenes(record["scenes"])} if record.get("scenes") else {}
+    return json.dumps(record | {"metrics": metrics} | packed, sort_keys=True, allow_nan=False, separators=(",", ":"))
 
 
 def _parse(path: Path, number: int, text: str) -> dict:
@@ -41,7 +58,10 @@ def _parse(path: Path, number: int, text: str) -> dict:
     bad = [k for k, kind in _FIELDS.items() if not isinstance(record, dict) or not isinstance(record.get(k), kind)]
     if bad:
         raise SelfdError(f"{path}:{number}: run record without {', '.join(bad)}")
-    return record
+    try:
+        return record | ({"scenes": _unpack_scenes(record["scenes"])} if record.get("scenes") else {})
+    except (AttributeError, KeyError, TypeError) as exc:
+        raise SelfdError(f"{path}:{number}: malformed scenes ({exc!r})") from None
 
 
 def read_export(path: str | Path) -> list[dict]:
