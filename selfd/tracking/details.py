@@ -47,10 +47,10 @@ def stage_runtime(nodes, cache) -> dict[str, str]:
     """Tags `stage_threads` and `stage_hosts`: the torch threads and hosts the cell's stages were
     computed with (their manifests). CPU sums round by thread count, so a stage key computed with
     other threads gives other numbers; these tags say which runs share a setting."""
-    runtimes = [(cache.manifest(n.ref).get("runtime", {}), cache.manifest(n.ref).get("host", "unknown"))
-                for n in nodes if cache.complete(n.ref)]
-    threads = sorted({str(r.get("threads", "unknown")) for r, _ in runtimes})
-    return {"stage_threads": ",".join(threads), "stage_hosts": ",".join(sorted({h for _, h in runtimes}))}
+    manifests = [cache.manifest(n.ref) for n in nodes if cache.complete(n.ref)]
+    threads = {str(m.get("runtime", {}).get("threads", "unknown")) for m in manifests}
+    hosts = {m.get("host", "unknown") for m in manifests}
+    return {"stage_threads": ",".join(sorted(threads)), "stage_hosts": ",".join(sorted(hosts))}
 
 
 def _key(role: str) -> str:

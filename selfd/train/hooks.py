@@ -37,11 +37,16 @@ class Hook:
     def after_train(self, state: LoopState) -> None: ...
 
 
-def epoch_means(sums: dict, steps: int, ctx: DistContext) -> dict[str, float]:
-    """Mean of each step metric over `steps` steps and over ranks (a collective: every rank calls it)."""
+def rank_sums(sums: dict, ctx: DistContext) -> dict[str, float]:
+    """Each step metric's sum over ranks (a collective: every rank calls it)."""
     keys = sorted(sums)
     total = all_reduce_sum(torch.tensor([sums[k] for k in keys], dtype=torch.float64), ctx)
-    return {k: float(v) / (steps * ctx.world_size) for k, v in zip(keys, total.tolist())}
+    return dict(zip(keys, total.tolist()))
+
+
+def epoch_means(sums: dict, steps: int, ctx: DistContext) -> dict[str, float]:
+    """Mean of each step metric over `steps` steps and over ranks (a collective: every rank calls it)."""
+    return {k: float(v) / (steps * ctx.world_size) for k, v in rank_sums(sums, ctx).items()}
 
 
 class HistoryHook(Hook):
@@ -86,10 +91,9 @@ class CheckpointHook(Hook):
         """A collective (every rank saves at the same steps): rank 0 writes the epoch's sums over
         all ranks, since its own are only its share of them."""
         state.sync()  # every step's metrics checked and summed
-        keys = sorted(state.sums)
-        total = all_reduce_sum(torch.tensor([state.sums[k] for k in keys], dtype=torch.float64), state.ctx)
+        sums = rank_sums(state.sums, state.ctx)
         if state.is_main:
-            save_checkpoint(training_state(state, dict(zip(keys, total.tolist()))), state.out_dir / LAST)
+            save_checkpoint(training_state(state, sums), state.out_dir / LAST)
 
 
 class ProgressHook(Hook):
