@@ -190,7 +190,8 @@ class Cache:
         self.log(node, "started", resumed=resumed)
         start = time.perf_counter()
         try:
-            stage.run(node.config, inputs, tmp, ctx)
+            with _threads(ctx.threads):  # as recorded in the manifest, and as recompute() runs it
+                stage.run(node.config, inputs, tmp, ctx)
             wall = time.perf_counter() - start
             (tmp / OWNER).unlink()
             _write_manifest(tmp, node, stage, ctx, wall)  # the result's digest may fail too
