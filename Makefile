@@ -15,10 +15,10 @@ test-all:  ## everything, including the slow end-to-end tests
 bench:  ## performance benchmarks -> reports/performance.md
 	$(PY) -m benchmarks
 
-export:  ## FINISHED laptop runs in mlflow.db -> reports/runs/laptop/<table>.jsonl (merged by run_id)
+export:  ## FINISHED laptop runs in mlflow.db -> reports/runs/laptop/<table>/<run_id>.json
 	$(PY) -m selfd.cli.export
 
-report:  ## reports/runs/**.jsonl + mlflow.db (if any) -> reports/<table>.md/.tex, reports/index.md (laptop)
+report:  ## reports/runs/ + mlflow.db (if any) -> reports/<table>.md/.tex, reports/index.md (laptop)
 	$(PY) -m selfd.cli.report
 
 preview:  ## contact sheet of every world preset -> reports/preview_<preset>.png

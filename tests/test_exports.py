@@ -20,7 +20,7 @@ from selfd.report.aggregate import config_diff, resolve_variants
 from selfd.report.build import DEFAULT_PROFILE, TABLE_DIR, build_report
 from selfd.report.layouts import BY_NAME
 from selfd.tracking import Tracker, load_runs
-from selfd.tracking.export import export_runs, read_export, write_export
+from selfd.tracking.export import export_runs, read_export, read_exports, write_export, write_runs
 
 TABLES = """name: architecture
 rows: {cil_baseline: [], bev_command_speed: []}
@@ -76,22 +76,39 @@ def test_run_table_has_digest_and_scenes(db):
 def test_export_is_idempotent_and_merges(db, tmp_path):
     uri, out = db[0], tmp_path / "runs"
     written = export_runs(uri, out, "laptop")
-    assert [(p.relative_to(out).as_posix(), n) for p, n in written] == [("laptop/architecture.jsonl", 4)]
-    path = out / "laptop" / "architecture.jsonl"
-    records = read_export(path)
+    assert [(p.relative_to(out).as_posix(), n) for p, n in written] == [("laptop/architecture", 4)]
+    folder = out / "laptop" / "architecture"
+    records = read_export(folder)
+    assert sorted(p.stem for p in folder.iterdir()) == sorted(r["run_id"] for r in records)  # a file per run
     assert [r["start_time"] for r in records] == sorted(r["start_time"] for r in records)
     assert {r["tags"]["profile"] for r in records} == {"laptop"}  # smoke only when asked
     assert all("nuscenes_singapore/night/ade" not in r["metrics"] and len(r["config_digest"]) == 12
                for r in records)
-    first = path.read_bytes()
-    assert export_runs(uri, out, "laptop") == [] and path.read_bytes() == first  # a rerun changes nothing
+    first = {p.name: p.stat().st_mtime_ns for p in folder.iterdir()}
+    assert export_runs(uri, out, "laptop") == []  # a rerun changes nothing, touches no file
+    assert {p.name: p.stat().st_mtime_ns for p in folder.iterdir()} == first
     shared = dict(records[0], run_id="from-elsewhere", start_time=records[-1]["start_time"] + 1)
-    path.write_text(first.decode() + json.dumps(shared) + "\n")
-    export_runs(uri, out, "laptop")
-    assert [r["run_id"] for r in read_export(path)][-1] == "from-elsewhere"  # a run only in the file stays
+    write_export(folder / "from-elsewhere.json", [shared])
+    assert export_runs(uri, out, "laptop") == []
+    assert [r["run_id"] for r in read_export(folder)][-1] == "from-elsewhere"  # a run only in the folder stays
     assert [p.parent.name for p, _ in export_runs(uri, out, "smoke")] == ["smoke", "smoke"]
     with pytest.raises(SelfdError, match="tables=harsh: no such experiment at .*; known: architecture, pseudo"):
         export_runs(uri, out, "laptop", ["harsh", "architecture"])
+
+
+def test_an_older_jsonl_export_is_read_and_moved_into_run_files(db, tmp_path):
+    uri, out = db[0], tmp_path / "runs"
+    export_runs(uri, out, "laptop")
+    records = read_exports(out, "architecture")
+    legacy = out / "laptop" / "architecture.jsonl"
+    shutil.rmtree(out / "laptop" / "architecture")
+    write_export(legacy, records + [dict(records[0], run_id="only-in-the-old-file", start_time=records[-1]["start_time"] + 1)])
+    assert [r["run_id"] for r in read_exports(out, "architecture")][:-1] == [r["run_id"] for r in records]
+    assert export_runs(uri, out, "laptop") == [(out / "laptop" / "architecture", 5)]
+    assert not legacy.exists() and len(list((out / "laptop" / "architecture").glob("*.json"))) == 5
+    assert read_exports(out, "architecture_other") == []
+    with pytest.raises(SelfdError, match="run_id '../x' cannot name a file"):
+        write_runs(out, [dict(records[0], run_id="../x")])
 
 
 def test_report_from_exports_without_the_database(db, tmp_path):

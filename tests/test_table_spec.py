@@ -50,7 +50,7 @@ RUNS = {"toy": [("base", s, 2.0 + 0.05 * s, None) for s in range(3)]
 
 
 def _record(table: str, row: str, seed: int, ade: float, hours) -> dict:
-    """One FINISHED run as `selfd-export` writes it (reports/runs/<profile>/<table>.jsonl)."""
+    """One FINISHED run as `selfd-export` writes it (the older layout, reports/runs/<profile>/<table>.jsonl)."""
     tags = {"table": table, "row": row, "seed": str(seed), "profile": "laptop", "data": "synthetic",
             "cell_key": f"{table}-{row}-{seed}"} | ({"hours": str(hours)} if hours is not None else {})
     return {"run_id": f"{table}-{row}-{seed}", "run_name": f"{row}/seed{seed}", "parent_run_id": "p",

@@ -5,7 +5,7 @@ Layers). Library packages never import this package; it imports them.
     selfd-train     selfd/cli/train.py     one planner through the sweep's stages and cache
     selfd-evaluate  selfd/cli/evaluate.py  one planner on one dataset
     selfd-report    selfd/cli/report.py    run exports + mlflow.db -> reports/
-    selfd-export    selfd/cli/export.py    FINISHED runs -> reports/runs/<profile>/<table>.jsonl
+    selfd-export    selfd/cli/export.py    FINISHED runs -> reports/runs/<profile>/<table>/
     selfd-prepare   selfd/cli/prepare.py   a world preset or a real dataset -> a prepared store
     selfd-preview   selfd/cli/preview.py   a contact sheet of a world preset
     selfd-cache     selfd/cli/cache.py     see, prune and check the stage cache

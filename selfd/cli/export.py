@@ -1,6 +1,6 @@
 """`selfd-export` (= `make export`): each FINISHED child run of profile `profile` of each table
--> <out>/<profile>/<table>.jsonl (merged by run_id, so rerunning it is harmless). Commit those
-files: `make report` rebuilds the tables from them without the database.
+-> <out>/<profile>/<table>/<run_id>.json (a file per run, rewritten only when it changed, so
+rerunning it is harmless). Commit those files: `make report` rebuilds the tables from them without the database.
 
     selfd-export
     selfd-export profile=smoke tables=[architecture,pseudo_labeling]

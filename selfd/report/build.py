@@ -1,5 +1,5 @@
 """`make report`: every table of one profile from its runs -> <table>.md, .tex, figures and
-index.md with the claims. The runs are the committed exports (reports/runs/<profile>/<table>.jsonl)
+index.md with the claims. The runs are the committed exports (reports/runs/<profile>/<table>/)
 and the MLflow database when there is one, merged by run_id (never the cache).
 
 The tables are the specs of conf/table/*.yaml (selfd/report/table_conf.py), in their order; a

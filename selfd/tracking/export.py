@@ -1,14 +1,18 @@
-"""Run exports: each FINISHED child run of a table as one JSON line of
-reports/runs/<profile>/<table>.jsonl (a record, selfd/tracking/reader.py), committed beside the
-reports so that `make report` rebuilds the tables without the mlflow.db they came from.
+"""Run exports: each FINISHED child run of a table as one file
+reports/runs/<profile>/<table>/<run_id>.json (a record, selfd/tracking/reader.py), committed beside
+the reports so that `make report` rebuilds the tables without the mlflow.db they came from.
 
-Exporting again merges by run_id (the database's copy wins, runs only in the file stay) and
-writes lines in start order, so a rerun changes nothing and new runs add lines at the end.
+A file per run, so that a table's seeds added over several sessions add files (each ~70 KB at
+the laptop profile) instead of growing one file past what a repository should hold. Exporting
+again rewrites only a run whose record changed (the database's copy wins; runs only in the
+folder stay), so a rerun changes nothing. The older layout, one JSON line per run in
+<table>.jsonl, is still read, and an export into its folder moves its runs into files.
 """
 from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 from selfd.core.io import atomic_write
@@ -17,10 +21,17 @@ from selfd.tracking.reader import run_records, table_names
 
 RUNS_DIR = "reports/runs"
 ALL = "all"  # the subset of every scene of a target
+_RUN_ID = re.compile(r"[\w-]+")  # MLflow's are 32 hex digits
 _FIELDS = {"run_id": str, "tags": dict, "params": dict, "metrics": dict}
 
 
 def export_path(root: str | Path, profile: str, table: str) -> Path:
+    """The folder of a table's run files."""
+    return Path(root) / profile / table
+
+
+def legacy_path(root: str | Path, profile: str, table: str) -> Path:
+    """The older layout's file: a JSON line per run."""
     return Path(root) / profile / f"{table}.jsonl"
 
 
@@ -65,8 +76,11 @@ def _parse(path: Path, number: int, text: str) -> dict:
 
 
 def read_export(path: str | Path) -> list[dict]:
-    """The records of one export file (blank lines skipped)."""
+    """The records of one export: a table's folder of run files (in start order), a run file,
+    or an older-layout .jsonl file (blank lines skipped)."""
     path = Path(path)
+    if path.is_dir():
+        return sorted((r for f in sorted(path.glob("*.json")) for r in read_export(f)), key=_order)
     try:
         lines = path.read_text().splitlines()
     except (OSError, UnicodeDecodeError) as exc:
@@ -74,9 +88,17 @@ def read_export(path: str | Path) -> list[dict]:
     return [_parse(path, n, text) for n, text in enumerate(lines, 1) if text.strip()]
 
 
+def _profile_records(root: Path, profile: str, table: str) -> list[dict]:
+    """A profile's records of `table`, from both layouts (a run file wins over its old line)."""
+    old, folder = legacy_path(root, profile, table), export_path(root, profile, table)
+    return merge(*(read_export(p) if p.exists() else [] for p in (old, folder)))
+
+
 def read_exports(root: str | Path, table: str) -> list[dict]:
     """The records of `table` in every profile's export under `root` (none when it is absent)."""
-    return [r for path in sorted(Path(root).glob(f"*/{table}.jsonl")) for r in read_export(path)]
+    profiles = sorted({p.parent.name for p in Path(root).glob(f"*/{table}*")
+                       if p.name == table and p.is_dir() or p.name == f"{table}.jsonl"})
+    return [r for profile in profiles for r in _profile_records(Path(root), profile, table)]
 
 
 def merge(old: list[dict], new: list[dict]) -> list[dict]:
@@ -95,6 +117,13 @@ def write_export(path: Path, records: list[dict]) -> bool:
     return True
 
 
+def write_runs(folder: Path, records: list[dict]) -> bool:
+    """Each record to folder/<run_id>.json; False when every file already held its record."""
+    if bad := [r["run_id"] for r in records if not _RUN_ID.fullmatch(r["run_id"])]:
+        raise SelfdError(f"{folder}: run_id {bad[0]!r} cannot name a file (letters, digits, '-', '_' only)")
+    return any([write_export(folder / f"{r['run_id']}.json", [r]) for r in records])
+
+
 def check_folder(root: Path, option: str = "out") -> None:
     """A one-line error, before anything is written, when `root` or a folder above it is a file."""
     for folder in (root, *root.parents):
@@ -104,7 +133,7 @@ def check_folder(root: Path, option: str = "out") -> None:
 
 def export_runs(uri: str, root: str | Path, profile: str, tables: list[str] | None = None) -> list[tuple[Path, int]]:
     """Export the FINISHED runs of `profile` of each table (default: every selfd/ experiment at
-    `uri`) to <root>/<profile>/<table>.jsonl; returns (path, runs in the file) per file written."""
+    `uri`) to <root>/<profile>/<table>/; returns (folder, runs in it) per folder written."""
     root = Path(root)
     check_folder(root)
     known = table_names(uri)
@@ -115,8 +144,9 @@ def export_runs(uri: str, root: str | Path, profile: str, tables: list[str] | No
         runs = [r for r in run_records(uri, table) if r["tags"].get("profile") == profile]
         if not runs:
             continue
-        path = export_path(root, profile, table)
-        records = merge(read_export(path) if path.is_file() else [], runs)
-        if write_export(path, records):
-            written.append((path, len(records)))
+        folder, old = export_path(root, profile, table), legacy_path(root, profile, table)
+        records = merge(_profile_records(root, profile, table), runs)
+        if write_runs(folder, records) or old.is_file():
+            old.unlink(missing_ok=True)  # after its runs are files: a kill before loses nothing
+            written.append((folder, len(records)))
     return written

@@ -1,6 +1,6 @@
 """Reading finished cell runs back for the report: one record (and one pandas row) per child run.
 
-A record is what reports/runs/<profile>/<table>.jsonl holds per line (selfd/tracking/export.py):
+A record is what a file reports/runs/<profile>/<table>/<run_id>.json holds (selfd/tracking/export.py):
 run_id, run_name, parent_run_id, start_time, end_time (ms), tags, params, metrics, scenes (the
 `scenes.json` artefact: {prefix: {subset: {scene: {ade, fde, coll, n}}}}, or None) and
 config_digest.
