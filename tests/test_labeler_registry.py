@@ -28,9 +28,9 @@ from selfd.sweep import cell_log, recipes
 from selfd.sweep.cells import expand
 
 W, H = 64, 36
-# the inputs the recipe gave each labeler's node before labelers were registered (so their keys stay)
+# the inputs the recipe gives each labeler's node (vo: the odometry node shared by no_whatif and vo)
 INPUTS = {"whatif_uniform": {"frames", "teacher"}, "whatif_prior": {"frames", "teacher", "prior"},
-          "no_whatif": {"frames", "teacher"}, "vo": {"frames"}}
+          "no_whatif": {"frames", "teacher", "vo"}, "vo": {"frames", "vo"}}
 TINY = "test_prior_only"
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -44,7 +44,8 @@ def selfd_cells() -> dict:
 
 def declared(name: str) -> set[str]:
     kind = get_labeler(name)
-    return {"frames"} | ({"teacher"} if kind.needs_teacher else set()) | ({"prior"} if kind.needs_prior else set())
+    return ({"frames"} | ({"teacher"} if kind.needs_teacher else set()) | ({"prior"} if kind.needs_prior else set())
+            | ({"vo"} if kind.needs_vo else set()))
 
 
 def test_every_builtin_labeler_is_registered_and_has_its_conf():
@@ -65,6 +66,9 @@ def test_the_recipe_builds_each_label_node_from_the_registry(selfd_cells):
             assert node.inputs["teacher"] == nodes["teacher"].ref
         if "prior" in node.inputs:
             assert node.inputs["prior"] == nodes["prepare.nuscenes_boston.train"].ref
+        if "vo" in node.inputs:  # one odometry node of the web frames, whatever the labeler and seed
+            assert node.inputs["vo"] == nodes["odometry"].ref == selfd_cells["pretrained_vo"].plan.nodes["odometry"].ref
+            assert nodes["odometry"].inputs == {"frames": nodes["prepare.web.train"].ref}
         assert ((node, FIGURE) in cell.plan.artifacts) == get_labeler(name).whatifs, row
         seen.add(name)
     assert seen == set(INPUTS)

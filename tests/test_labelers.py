@@ -20,7 +20,7 @@ from selfd.errors import SelfdError
 from selfd.labelers import LabelerConfig, label, prior_queries, source_distribution, uniform_queries
 from selfd.models import PlannerConfig, build_planner
 from selfd.train.loop import TrainConfig, train
-from selfd.vo import VOConfig, estimate_frames
+from selfd.vo import FrameEstimates, VOConfig, estimate_frames
 from selfd.world.generate import SplitSpec, setup_scene
 
 W, H = 64, 36
@@ -220,6 +220,24 @@ def test_vo_labeler_labels_with_the_vo_trajectory(video_frames, tmp_path):
     assert np.isnan(labels.sigma).all()
     data = PseudoLabelDataset(video_frames, tmp_path / "pl")
     assert len(data) == len(labels) and data[0]["image"].shape == (3, H, W)
+
+
+def test_labels_from_saved_vo_estimates_equal_labels_that_ran_vo(teacher, video_frames, tmp_path):
+    """The odometry stage saves the estimates once for every VO labeler and seed
+    (selfd/stages/odometry.py): labelling from them must be labelling that ran VO itself."""
+    vo = VOConfig(hfov_deg=64.0, camera_height=1.51)
+    estimate_frames(video_frames, vo).save(tmp_path / "est")
+    saved = FrameEstimates.load(tmp_path / "est")
+    for name, planner in (("no_whatif", teacher), ("vo", None)):
+        cfg = LabelerConfig(name=name, vo=vo)
+        ran = label(planner, video_frames, cfg, tmp_path / f"{name}-ran")
+        given = label(planner, video_frames, cfg, tmp_path / f"{name}-given", vo=saved)
+        assert ran.manifest["digest"] == given.manifest["digest"], name
+    with pytest.raises(SelfdError, match="VO estimates of 3 frames for a store of"):
+        label(None, video_frames, LabelerConfig(name="vo", vo=vo), tmp_path / "short",
+              vo=FrameEstimates(*(getattr(saved, f)[:3] for f in saved.__dataclass_fields__)))
+    with pytest.raises(SelfdError, match="not a VO estimate"):
+        FrameEstimates.load(tmp_path / "absent")
 
 
 def test_a_student_trains_on_pseudo_labels(teacher, frames, tmp_path):

@@ -166,9 +166,15 @@ class VOTrajectory(Labeler):
                            est.waypoints[keep], np.full(n, np.nan))
 
 
+def frame_estimates(frames: Store, cfg: LabelerConfig):
+    """The VO estimates a needs_vo labeler labels from (the odometry stage computes them once
+    for every labeler and seed: selfd/stages/odometry.py)."""
+    return estimate_frames(frames, cfg.vo, Horizon(frames.horizon, DT, cfg.command_threshold), cfg.video_root)
+
+
 def _given(kind: type[Labeler], cfg: LabelerConfig, teacher, frames: Store, prior, counts: dict,
-           batch_size: int, device: str) -> Given:
-    """What `kind` declared it needs, checked and computed once."""
+           batch_size: int, device: str, vo=None) -> Given:
+    """What `kind` declared it needs, checked and computed once (`vo`: given, or computed here)."""
     if kind.needs_teacher:
         check_teacher(teacher, frames, f"labeler {kind.name}")
     dist = None
@@ -178,23 +184,26 @@ def _given(kind: type[Labeler], cfg: LabelerConfig, teacher, frames: Store, prio
         dist = source_distribution(prior) if isinstance(prior, Store) else prior
     est = None
     if kind.needs_vo:
-        est = estimate_frames(frames, cfg.vo, Horizon(frames.horizon, DT, cfg.command_threshold), cfg.video_root)
+        est = frame_estimates(frames, cfg) if vo is None else vo
+        if len(est.rows) != len(frames):
+            raise SelfdError(f"{frames.path}: VO estimates of {len(est.rows)} frames for a store of {len(frames)}")
         counts["no_vo"] = int((~est.valid).sum())
     return Given(teacher if kind.needs_teacher else None, dist, est, batch_size, device)
 
 
 def label(teacher, frames: Store, cfg: LabelerConfig, out_dir, batch_size: int = 64, device: str = "cpu",
-          prior=None, teacher_key: str = "") -> PseudoLabels:
+          prior=None, teacher_key: str = "", vo=None) -> PseudoLabels:
     """Pseudo-label every frame of `frames` into a new set at out_dir with cfg's registered labeler
     (see the module docstring).
 
     teacher: a Planner (for a labeler that needs_teacher; None otherwise); prior: the labelled
     source Store or its (speeds, commands) arrays (needs_prior); teacher_key: recorded in the
-    manifest (e.g. its stage key).
+    manifest (e.g. its stage key); vo: the frames' FrameEstimates by cfg's VO settings
+    (needs_vo; computed here when None).
     """
     kind = cfg.check()
     counts: dict = {"frames": len(frames)}
-    given = _given(kind, cfg, teacher, frames, prior, counts, batch_size, device)
+    given = _given(kind, cfg, teacher, frames, prior, counts, batch_size, device, vo)
     table = kind(cfg).label(frames, given, counts)
     counts["labels_before_filter"] = len(table)
     table = quality_filter(table, cfg.quality_threshold)

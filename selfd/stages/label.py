@@ -3,7 +3,8 @@
 Config: {"labeler": LabelerConfig fields, `vo` nested}. Inputs: "frames" (a prepare entry of
 unlabelled frames) and what the registered labeler declares it needs (selfd/labelers/registry.py):
 "teacher" (a train entry) when it needs_teacher, "prior" (the labelled source's prepare entry)
-when it needs_prior. Output: labels/ (a pseudo-labelled set,
+when it needs_prior, "vo" (an odometry entry of the same frames, selfd/stages/odometry.py) when
+it needs_vo. Output: labels/ (a pseudo-labelled set,
 selfd/data/pseudo.py), metrics.json {"all": {kept_fraction, labels, frames, frames_per_s}}
 and whatif.png (Fig. 3: a few frames with their queries' plans on BEV axes).
 """
@@ -17,9 +18,11 @@ from selfd.data.pseudo import PseudoLabels
 from selfd.labelers.figure import plot_whatif
 from selfd.labelers.label import LabelerConfig, label
 from selfd.stages.evaluate import METRICS
+from selfd.stages.odometry import ESTIMATES
 from selfd.stages.prepare import open_store
 from selfd.stages.registry import StageContext, stage
 from selfd.stages.train import LABELS, load_planner
+from selfd.vo.frames import FrameEstimates
 from selfd.vo.odometry import VOConfig
 
 FIGURE = "whatif.png"
@@ -41,9 +44,10 @@ def label_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageCont
     frames = open_store(inputs["frames"])
     teacher = load_planner(inputs["teacher"]) if "teacher" in inputs else None
     prior = open_store(inputs["prior"]) if "prior" in inputs else None
+    vo = FrameEstimates.load(inputs["vo"] / ESTIMATES) if "vo" in inputs else None
     start = time.perf_counter()
     labels = label(teacher, frames, labeler_config(config["labeler"]), out / LABELS, ctx.eval_batch_size,
-                   ctx.device, prior=prior, teacher_key=inputs["teacher"].name if teacher else "")
+                   ctx.device, prior=prior, teacher_key=inputs["teacher"].name if teacher else "", vo=vo)
     seconds = time.perf_counter() - start
     write_json({"all": {"kept_fraction": labels.manifest["kept_fraction"], "labels": len(labels),
                         "frames": len(frames), "frames_per_s": len(frames) / max(seconds, 1e-9)}},

@@ -14,7 +14,8 @@ from __future__ import annotations
 from selfd.errors import SelfdError
 from selfd.labelers.registry import get_labeler
 from selfd.stages import Node
-from selfd.stages.label import FIGURE
+from selfd.stages.label import FIGURE, labeler_config
+from selfd.stages.odometry import odometry_config
 from selfd.sweep.build import CellPlan, evaluate_targets, prepare_node, source_node, train_node
 
 STUDENTS = ("pretrained", "finetuned")
@@ -23,12 +24,17 @@ STUDENTS = ("pretrained", "finetuned")
 BLIND = {"degree": 1, "samples_per_term": 10}
 
 
-def label_node(cfg: dict, frames: Node, teacher: Node | None, source: Node, label: str) -> Node:
+def label_node(plan: CellPlan, cfg: dict, frames: Node, teacher: Node | None, source: Node, label: str) -> Node:
     """cfg's labeler on `frames`, given what the registered labeler declares it needs
-    (selfd/labelers/registry.py): `teacher` when it needs_teacher, `source` when it needs_prior."""
+    (selfd/labelers/registry.py): `teacher` when it needs_teacher, `source` when it needs_prior,
+    the frames' visual odometry (a node added to the plan) when it needs_vo."""
     labeler = dict(cfg["labeler"]) | {"seed": cfg["seed"]}
     kind = get_labeler(labeler["name"])
     inputs = {"frames": frames.ref}
+    if kind.needs_vo:
+        vo = Node("odometry", odometry_config(labeler_config(labeler)), {"frames": frames.ref},
+                  label=f"visual odometry of {cfg['selfd']['unlabelled']}")
+        inputs["vo"] = plan.add("odometry", vo).ref
     if kind.needs_teacher:
         if teacher is None:
             raise SelfdError(f"labeler {kind.name} needs a teacher, and this recipe gives none")
@@ -53,7 +59,7 @@ def selfd_student(plan: CellPlan, cfg: dict, source: Node, frames: Node, name: s
                          f"(got {iterations}, {student!r})")
     teacher = plan.add("teacher", train_node(cfg, source, f"train teacher ({name})"))
     for i in range(1, iterations + 1):
-        labels = plan.add(f"label.{i}", label_node(cfg, frames, teacher, source, f"label {name} iteration {i}"))
+        labels = plan.add(f"label.{i}", label_node(plan, cfg, frames, teacher, source, f"label {name} iteration {i}"))
         pretrained = plan.add(f"pretrain.{i}", train_node(cfg, {"labels": labels, "frames": frames},
                                                           f"pre-train {name} iteration {i}"))
         teacher = plan.add(f"finetune.{i}", train_node(cfg, source, f"fine-tune {name} iteration {i}",

@@ -14,7 +14,7 @@ video ends before a frame's horizon, the track is held at its end and `complete`
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +38,19 @@ class FrameEstimates:
     command: np.ndarray  # int64 by the lateral rule on the waypoints
     complete: np.ndarray  # bool: the video covers the frame's whole horizon
     valid: np.ndarray  # bool: VO gave a track for the frame's video (else zeros/forward)
+
+    def save(self, folder: Path) -> None:
+        """One .npy per array (np.save's bytes depend only on the array: a content digest holds)."""
+        folder.mkdir(parents=True, exist_ok=True)
+        for f in fields(self):
+            np.save(folder / f"{f.name}.npy", getattr(self, f.name))
+
+    @classmethod
+    def load(cls, folder: Path) -> FrameEstimates:
+        try:
+            return cls(**{f.name: np.load(folder / f"{f.name}.npy") for f in fields(cls)})
+        except (OSError, ValueError) as exc:
+            raise SelfdError(f"{folder}: not a VO estimate ({exc})") from None
 
 
 def track_labels(track: PoseTrack, t: float, horizon: Horizon) -> tuple[float, float, np.ndarray, int, bool]:
