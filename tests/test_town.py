@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from selfd.errors import SelfdError
-from selfd.world.routes import DS, LaneGraph, command_for_turn
+from selfd.world.routes import DS, LaneGraph, Path, command_for_turn, path_geometry
 from selfd.world.scene import BUILDING, CROSSWALK, GRASS, KERB, MARKING, POLE, ROAD, SIDEWALK, VEHICLE
 from selfd.data.schema import FORWARD, LEFT, RIGHT
 from selfd.world.town import TownConfig, make_town
@@ -108,6 +108,26 @@ def test_lanes_lie_on_the_handed_side():
             assert off == pytest.approx(sign * town.config.lane_width / 2, abs=0.3)
         for de in range(len(lanes)):
             assert de ^ 1 not in lanes.options(de) and len(lanes.options(de)) >= 1
+
+
+def test_path_geometry_follows_its_samples_through_extend_and_trim():
+    lanes = LaneGraph(make_town(TownConfig(seed=5, blocks=(2, 2))))
+    path = Path(lanes, 0, s_start=4.0)
+
+    def check():  # the cached geometry is the one computed afresh from the samples
+        for got, want in zip((path.tangent, path.heading, path.curvature), path_geometry(path.xy)):
+            assert np.array_equal(got, want)
+
+    check()
+    for de in lanes.random_route(np.random.default_rng(0), 4, start=0)[1:]:
+        path.extend(de)
+        check()
+    path.trim(path.s0 + 30.0)
+    check()
+    # the samples are the route's turns and lanes resampled every DS metres
+    step = np.linalg.norm(np.diff(path.xy, axis=0), axis=1)
+    assert np.allclose(step, DS, atol=0.05)
+    assert np.hypot(*(path.xy[-1] - lanes.lanes[path.edges[-1]][-1])) < DS
 
 
 def test_turn_labels():

@@ -140,10 +140,15 @@ def arc_length(poly: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(poly, axis=0), axis=1))])
 
 
+def _points_at(poly: np.ndarray, s: np.ndarray, s_new: np.ndarray) -> np.ndarray:
+    """Points at arc lengths s_new along a polyline whose vertices lie at arc lengths s."""
+    return np.stack([np.interp(s_new, s, poly[:, 0]), np.interp(s_new, s, poly[:, 1])], -1)
+
+
 def resample(poly: np.ndarray, s_new: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Points at arc lengths s_new along a polyline, and unit left normals there."""
     s = arc_length(poly)
-    pts = np.stack([np.interp(s_new, s, poly[:, 0]), np.interp(s_new, s, poly[:, 1])], -1)
+    pts = _points_at(poly, s, s_new)
     seg = np.clip(np.searchsorted(s, s_new, side="right") - 1, 0, len(poly) - 2)
     tangent = poly[seg + 1] - poly[seg]
     tangent /= np.linalg.norm(tangent, axis=-1, keepdims=True)
@@ -226,14 +231,28 @@ class Maneuver:
 
 class Path:
     """A route as a centre line sampled every DS metres; the arc length of sample i is
-    s0 + i * DS, measured from where the route began (it stays valid when the front is trimmed)."""
+    s0 + i * DS, measured from where the route began (it stays valid when the front is trimmed).
+    Its tangent, heading and curvature per sample are computed when first read after the
+    samples change: a vehicle's planning step appends and trims several times before that."""
 
     def __init__(self, lanes: LaneGraph, de: int, s_start: float = 0.0):
         self.lanes, self.edges, self.maneuvers = lanes, [de], []
         lane = lanes.lanes[de]
         i = min(int(s_start / DS), len(lane) - 2)
-        self.s0, self.xy = 0.0, lane[i:i + 1].copy()
+        self.s0, self.xy, self._geom = 0.0, lane[i:i + 1].copy(), None
         self._append(lane[i + 1:])
+
+    @property
+    def tangent(self) -> np.ndarray:
+        return self._geometry()[0]
+
+    @property
+    def heading(self) -> np.ndarray:
+        return self._geometry()[1]
+
+    @property
+    def curvature(self) -> np.ndarray:
+        return self._geometry()[2]
 
     @property
     def end_s(self) -> float:
@@ -255,23 +274,29 @@ class Path:
         """Forget samples before arc length s_keep."""
         k = self.index(s_keep)
         if k > 0:
-            self.xy, self.s0 = self.xy[k:], self.s0 + k * DS
-            self._geometry()
+            self.xy, self.s0, self._geom = self.xy[k:], self.s0 + k * DS, None
             self.maneuvers = [m for m in self.maneuvers if m.s_exit >= self.s0]
 
     def _append(self, pts: np.ndarray) -> None:
         pts = np.vstack([self.xy[-1:], pts])
-        n = int(arc_length(pts)[-1] / DS)
+        s = arc_length(pts)
+        n = int(s[-1] / DS)
         if n:
-            self.xy = np.vstack([self.xy, resample(pts, DS * np.arange(1, n + 1))[0]])
-        self._geometry()
+            self.xy, self._geom = np.vstack([self.xy, _points_at(pts, s, DS * np.arange(1, n + 1))]), None
 
-    def _geometry(self) -> None:
-        if len(self.xy) < 2:
-            self.tangent, self.heading, self.curvature = np.array([[1.0, 0.0]]), np.zeros(1), np.zeros(1)
-            return
-        d = np.gradient(self.xy, axis=0)
-        self.tangent = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
-        self.heading = np.arctan2(self.tangent[:, 1], self.tangent[:, 0])
-        kappa = np.gradient(np.unwrap(self.heading)) / DS
-        self.curvature = np.convolve(kappa, np.ones(5) / 5, mode="same")
+    def _geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(tangent, heading, curvature) of the current samples, cached until they change."""
+        if self._geom is None:
+            self._geom = path_geometry(self.xy)
+        return self._geom
+
+
+def path_geometry(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit tangents, headings and curvature (smoothed over 5 samples) of samples DS apart."""
+    if len(xy) < 2:
+        return np.array([[1.0, 0.0]]), np.zeros(1), np.zeros(1)
+    d = np.gradient(xy, axis=0)
+    tangent = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    heading = np.arctan2(tangent[:, 1], tangent[:, 0])
+    kappa = np.gradient(np.unwrap(heading)) / DS
+    return tangent, heading, np.convolve(kappa, np.ones(5) / 5, mode="same")
