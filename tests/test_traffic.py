@@ -6,7 +6,7 @@ from selfd.errors import SelfdError
 from selfd.world.routes import LaneGraph
 from selfd.world.scene import CROSSWALK, MARKING, ROAD
 from selfd.world.town import TownConfig, make_town
-from selfd.world.traffic import DriverProfile, TrafficWorld, boxes_overlap, simulate, step
+from selfd.world.traffic import MARGIN, DriverProfile, TrafficWorld, _axis_points, boxes_overlap, simulate, step
 
 PROFILE = DriverProfile(cruise=10.0)
 
@@ -149,6 +149,38 @@ def test_traffic_avoids_an_externally_braking_ego():
         world.step((0.0, -4.0))  # closed-loop style: the ego stops dead in its lane
         assert not world.ego_collides()
     assert world.ego[3] == 0.0 and world.command in (LEFT, FORWARD, RIGHT)
+
+
+def _dense_leads(world, pts, ahead):
+    """_leads over every pair of vehicles (it skips the pairs too far apart to hit)."""
+    x, (length, width), n = world.state, world.size.T, len(world.state)
+    q = _axis_points(np.column_stack([x[:, :3], world.size])).reshape(-1, 2)
+    d2 = (pts[..., 0, None] - q[:, 0]) ** 2 + (pts[..., 1, None] - q[:, 1]) ** 2
+    k = d2.argmin(1)
+    dmin = np.take_along_axis(d2, k[:, None], 1)[:, 0].reshape(n, n, -1)
+    thr = ((width[:, None] + width[None]) / 2 + MARGIN) ** 2
+    hit = np.where(dmin < thr[..., None], np.take_along_axis(ahead, k, 1).reshape(n, n, -1), np.inf)
+    s_hit = hit.min(-1)
+    np.fill_diagonal(s_hit, np.inf)
+    j = s_hit.argmin(1)
+    return s_hit[np.arange(n), j] - length / 2, x[j, 3] * np.maximum(np.cos(x[j, 2] - x[:, 2]), 0.0)
+
+
+def test_leads_equal_the_dense_computation():
+    town = make_town(TownConfig(seed=4, blocks=(2, 2)))
+    world = TrafficWorld(town, PROFILE, np.random.default_rng(3))
+    world.reset(8)
+    rng, followed = np.random.default_rng(0), 0
+    for n in range(300):
+        pts, ahead, _, _ = world._look_ahead()
+        if n % 3 == 0:  # and vehicles crowded into a few metres, where every pair is near
+            world.state[:, :2] = world.state[0, :2] + rng.normal(0, 4, (len(world.state), 2))
+        gap, v_lead = world._leads(pts, ahead)
+        want_gap, want_v = _dense_leads(world, pts, ahead)
+        assert np.array_equal(gap, want_gap) and np.array_equal(v_lead, want_v)
+        followed += np.isfinite(gap).sum()
+        world.step()
+    assert followed > 100
 
 
 def test_bad_profile_raises():

@@ -20,6 +20,9 @@ from selfd.world.town import CAR_PAINT, Town
 
 HORIZON = 120.0  # metres of route kept planned ahead of each vehicle
 LOOK = 3 * np.arange(1, 41)  # obstacle look-ahead path samples: every 1.5 m up to 60 m
+AHEAD = LOOK * DS  # their distances ahead, metres
+LOOK_SLICE = int(LOOK[0]), int(LOOK[1] - LOOK[0]), int(LOOK[-1])  # first, stride, last
+AXIS = np.linspace(-0.5, 0.5, 5)  # stations along a box's length (in lengths) that _axis_points places
 MARGIN = 0.4  # lateral clearance, metres, below which a vehicle counts as in the way
 B_MAX = 8.0  # emergency braking, m/s^2
 MAX_STEER = 0.6  # radians
@@ -109,9 +112,10 @@ class _Driver:
     def project(self, x: float, y: float) -> float:
         """Move s to the path point nearest (x, y); return the signed lateral offset (+left)."""
         p, lat, last = self.path, 0.0, len(self.path.xy) - 2
+        xy, tangent = p.xy, p.tangent
         for _ in range(3):  # scalar code: this runs for every vehicle at every step
             i = min(max(int((self.s - p.s0) / DS), 0), last)
-            ax, ay, tx, ty = p.xy.item(i, 0), p.xy.item(i, 1), p.tangent.item(i, 0), p.tangent.item(i, 1)
+            ax, ay, tx, ty = xy.item(i, 0), xy.item(i, 1), tangent.item(i, 0), tangent.item(i, 1)
             along = (x - ax) * tx + (y - ay) * ty
             self.s = min(max(p.s0 + i * DS + along, p.s0), p.end_s)
             lat = (y - ay) * tx - (x - ax) * ty
@@ -168,7 +172,17 @@ class _Driver:
 def _axis_points(boxes: np.ndarray) -> np.ndarray:
     """(N, 5) boxes -> (N, 5, 2) points spaced along each box's length axis."""
     t = np.stack([np.cos(boxes[:, 2]), np.sin(boxes[:, 2])], -1)
-    return boxes[:, None, :2] + np.linspace(-0.5, 0.5, 5)[None, :, None] * boxes[:, 3, None, None] * t[:, None]
+    return boxes[:, None, :2] + AXIS[None, :, None] * boxes[:, 3, None, None] * t[:, None]
+
+
+def _pairs_within(pts: np.ndarray, q: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs (i, j), i != j, where the bounding boxes of vehicle i's look-ahead points (n, L, 2)
+    and vehicle j's axis points (n, 5, 2) come within `reach`: farther ones cannot hit, and
+    leaving them out saves most of the distance computation among a town's traffic."""
+    lo, hi = pts.min(1) - reach, pts.max(1) + reach
+    near = ((lo[:, None] < q.max(1)[None]) & (q.min(1)[None] < hi[:, None])).all(-1)
+    np.fill_diagonal(near, False)
+    return np.nonzero(near)
 
 
 class TrafficWorld:
@@ -302,15 +316,15 @@ class TrafficWorld:
     def _look_ahead(self):
         """Per vehicle: its path samples ahead and their distances, the pure-pursuit target
         and the speed profile's target a little ahead (to make up for the controller's lag)."""
-        n = len(self.drivers)
-        pts, ahead = np.empty((n, len(LOOK), 2)), np.empty((n, len(LOOK)))
+        n, (first, stride, last) = len(self.drivers), LOOK_SLICE
+        pts, ahead = np.empty((n, len(LOOK), 2)), np.tile(AHEAD, (n, 1))
         target, v_target = np.empty((n, 2)), np.empty(n)
         for i, d in enumerate(self.drivers):
             p, v = d.path, self.state.item(i, 3)
             i0 = p.index(d.s)
-            win = p.xy[i0 + LOOK[0]:i0 + LOOK[-1] + 1:LOOK[1] - LOOK[0]]  # a view; padded at a route's end
+            win = p.xy[i0 + first:i0 + last + 1:stride]  # a view; padded at a route's end
             m = len(win)
-            pts[i, :m], ahead[i, :m] = win, LOOK[:m] * DS
+            pts[i, :m] = win
             if m < len(LOOK):
                 pts[i, m:], ahead[i, m:] = p.xy[-1], (len(p.xy) - 1 - i0) * DS
             target[i] = p.xy[p.index(d.s + min(max(3.0 + 0.5 * v, 4.0), 10.0))]
@@ -321,14 +335,16 @@ class TrafficWorld:
         """Per vehicle: free distance from its front to the nearest vehicle on its path, and
         that vehicle's speed along its heading."""
         x, (length, width), n = self.state, self.size.T, len(self.state)
-        q = _axis_points(np.column_stack([x[:, :3], self.size])).reshape(-1, 2)  # (n * 5, 2)
-        d2 = (pts[..., 0, None] - q[:, 0]) ** 2 + (pts[..., 1, None] - q[:, 1]) ** 2  # (i, look, j * 5)
-        k = d2.argmin(1)
-        dmin = np.take_along_axis(d2, k[:, None], 1)[:, 0].reshape(n, n, -1)
+        q = _axis_points(np.column_stack([x[:, :3], self.size]))  # (n, 5, 2)
         thr = ((width[:, None] + width[None]) / 2 + MARGIN) ** 2
-        hit = np.where(dmin < thr[..., None], np.take_along_axis(ahead, k, 1).reshape(n, n, -1), np.inf)
-        s_hit = hit.min(-1)
-        np.fill_diagonal(s_hit, np.inf)
+        i, j = _pairs_within(pts, q, np.sqrt(thr.max()) + 1.0)  # the pairs that can hit
+        s_hit = np.full((n, n), np.inf)
+        pi, qj = pts[i, :, None], q[j, None]  # (pairs, look, 1, 2), (pairs, 1, 5, 2)
+        d2 = (pi[..., 0] - qj[..., 0]) ** 2 + (pi[..., 1] - qj[..., 1]) ** 2  # (pairs, look, 5)
+        k = d2.argmin(1)
+        dmin = np.take_along_axis(d2, k[:, None], 1)[:, 0]
+        hit = np.where(dmin < thr[i, j, None], np.take_along_axis(ahead[i], k, 1), np.inf)
+        s_hit[i, j] = hit.min(-1)
         j = s_hit.argmin(1)
         gap = s_hit[np.arange(n), j] - length / 2
         return gap, x[j, 3] * np.maximum(np.cos(x[j, 2] - x[:, 2]), 0.0)
