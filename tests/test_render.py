@@ -165,6 +165,8 @@ def test_street_lights_light_the_ground_at_night(world):
     assert np.array_equal(on, working_lights(many, app.lighting.lamp_share))  # ... the same ones
     working = working_lights(lights, app.lighting.lamp_share)
     assert np.array_equal(lit, _render(renderer, Boxes.empty(), working, app))  # the others are off
+    for share in (app.lighting.lamp_share, every.lighting.lamp_share):  # the renderer's cache of them
+        assert np.array_equal(renderer._working_lights(lights, share), working_lights(lights, share))
 
 
 def test_rain_streaks_and_wet_road(world):

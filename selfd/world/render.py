@@ -102,6 +102,7 @@ class Renderer:
         self._luts: dict[Palette, np.ndarray] = {}
         self._terms: dict[tuple, tuple] = {}
         self._pools: dict[bytes, np.ndarray] = {}
+        self._working: dict[tuple, np.ndarray] = {}
 
     def render(self, pose: tuple[float, float, float], boxes: Boxes, lights: np.ndarray,
                appearance: Appearance, rng: np.random.Generator) -> np.ndarray:
@@ -114,13 +115,22 @@ class Renderer:
                               f"and lights of shape {lights.shape}")
         pose, lights = tuple(float(p) for p in pose), lights.reshape(-1, 2)
         light = appearance.lighting
-        lights = working_lights(lights, light.lamp_share)
+        lights = self._working_lights(lights, light.lamp_share)
         pool = self._pool_map(lights) if light.street_lights > 0 and len(lights) else None
         img = self._ground(pose, appearance, light, pool)
         items = self._items(pose, boxes, lights, light, pool)
         if items is not None:
             draw_items(img, self._view, items, light)
         return self._sensor(img, appearance, light, rng)
+
+    def _working_lights(self, lights: np.ndarray, share: float) -> np.ndarray:
+        """working_lights, cached: a town's lights are the same every frame."""
+        key = (lights.tobytes(), share)
+        if key not in self._working:
+            on = working_lights(lights, share)
+            on.flags.writeable = False
+            self._working = {**(self._working if len(self._working) < 8 else {}), key: on}
+        return self._working[key]
 
     # ----- ground and sky -----
     def _lut(self, palette: Palette) -> np.ndarray:

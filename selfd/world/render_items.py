@@ -16,7 +16,8 @@ from selfd.world.scene import VEHICLE, Boxes
 
 LAMP = -1  # item kind of a street-light head (from the `lights` array)
 LAMP_HEIGHT = 6.0
-LAMP_POST = (85, 85, 90)
+LAMP_POST = np.array([85.0, 85, 90])
+LAMP_SIZE = np.array([0.4, 0.4, LAMP_HEIGHT])  # a street-light head as a box
 NEAR = 0.3  # metres: faces are clipped at this depth
 SHIFT = 4  # fixed-point bits of cv2 drawing coordinates
 SCALE = float(1 << SHIFT)
@@ -116,8 +117,7 @@ def cull_items(view: View, pose, boxes: Boxes, lights: np.ndarray, light: Lighti
     pool_at gives the street-light pool brightness at world points (None: no pools)."""
     m, cam, cam_xy = len(lights), view.camera, view.camera.position[:2]
     xy = np.concatenate([np.asarray(boxes.xy, float).reshape(-1, 2), lights])
-    size = np.concatenate([np.asarray(boxes.size, float).reshape(-1, 3),
-                           np.tile([0.4, 0.4, LAMP_HEIGHT], (m, 1))])
+    size = np.concatenate([np.asarray(boxes.size, float).reshape(-1, 3), np.broadcast_to(LAMP_SIZE, (m, 3))])
     rel = to_ego(pose, xy) - cam_xy
     dist = np.hypot(rel[:, 0], rel[:, 1])
     radius = 0.5 * np.hypot(size[:, 0], size[:, 1])
@@ -127,8 +127,7 @@ def cull_items(view: View, pose, boxes: Boxes, lights: np.ndarray, light: Lighti
     if not len(keep):
         return None
     kind = np.concatenate([np.asarray(boxes.kind, int), np.full(m, LAMP)])[keep]
-    base = np.concatenate([np.asarray(boxes.color, float).reshape(-1, 3),
-                           np.tile(LAMP_POST, (m, 1))])[keep]
+    base = np.concatenate([np.asarray(boxes.color, float).reshape(-1, 3), np.broadcast_to(LAMP_POST, (m, 3))])[keep]
     yaw = np.concatenate([np.asarray(boxes.yaw, float), np.zeros(m)])[keep] - pose[2]
     ego, size, h, n = rel[keep] + cam_xy, size[keep], size[keep, 2], len(keep)
     along = np.stack([np.cos(yaw), np.sin(yaw)], -1)
@@ -175,7 +174,9 @@ def draw_order(foot: np.ndarray, dist: np.ndarray, cam_xy: np.ndarray) -> list[i
     lo, hi = interval(np.arctan2(rel[..., 1], rel[..., 0]))
     wide = hi - lo > np.pi
     lo[wide], hi[wide] = -np.pi, np.pi
-    i, j = np.nonzero(np.triu((lo[:, None] < hi[None]) & (lo[None] < hi[:, None]), 1))
+    i, j = np.nonzero((lo[:, None] < hi[None]) & (lo[None] < hi[:, None]))
+    upper = i < j  # each pair once (faster than np.triu on the matrix)
+    i, j = i[upper], j[upper]
     edges = foot[:, [1, 2]] - foot[:, [0, 1]]  # two edge directions per footprint
     axes = np.concatenate([edges[i], edges[j]], 1)  # P x 4 candidate separating axes
     corners = foot.transpose(0, 2, 1)

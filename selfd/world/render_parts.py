@@ -63,12 +63,12 @@ def _colors(c: np.ndarray) -> list:
 
 def face_parts(view: View, it: Items, light: Lighting, out: list) -> None:
     """Visible faces of buildings, vehicles and unknown kinds; near-plane clipped if needed."""
-    box = ~np.isin(it.kind, (TREE, POLE, LAMP))
+    box = (it.kind != TREE) & (it.kind != POLE) & (it.kind != LAMP)  # np.isin is slow on small arrays
     clipped = (interval(it.cam[:, :4, 0])[0] < NEAR) | (interval(it.cam[:, 4:, 0])[0] < NEAR)
     k, f = np.nonzero(box[:, None] & it.visible)
     cut = clipped[k]
     uv, colors = np.ascontiguousarray(it.uv[k[:, None], FACES[f]]), _colors(it.color[k, f])
-    polys = iter(_clip_near(it.cam[k[cut][:, None], FACES[f[cut]]]))
+    polys = iter(_clip_near(it.cam[k[cut][:, None], FACES[f[cut]]]) if cut.any() else ())
     cut, k = cut.tolist(), k.tolist()
     for n in range(len(k)):
         pts = view.uv(next(polys)) if cut[n] else uv[n]
