@@ -179,8 +179,10 @@ def _pairs_within(pts: np.ndarray, q: np.ndarray, reach: float) -> tuple[np.ndar
     """Pairs (i, j), i != j, where the bounding boxes of vehicle i's look-ahead points (n, L, 2)
     and vehicle j's axis points (n, 5, 2) come within `reach`: farther ones cannot hit, and
     leaving them out saves most of the distance computation among a town's traffic."""
-    lo, hi = pts.min(1) - reach, pts.max(1) + reach
-    near = ((lo[:, None] < q.max(1)[None]) & (q.min(1)[None] < hi[:, None])).all(-1)
+    # coordinates first, contiguous: numpy reduces (n, L, 2) over L several times slower
+    p, b = (np.ascontiguousarray(a.transpose(2, 0, 1)) for a in (pts, q))
+    lo, hi = p.min(2) - reach, p.max(2) + reach  # (2, n)
+    near = ((lo[..., None] < b.max(2)[:, None]) & (b.min(2)[:, None] < hi[..., None])).all(0)
     np.fill_diagonal(near, False)
     return np.nonzero(near)
 
