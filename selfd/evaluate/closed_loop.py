@@ -266,12 +266,13 @@ def contact_kind(world: TrafficWorld, layout: np.ndarray) -> str | None:
     """What the ego box overlaps: "vehicle" (moving), "parked", "layout" (buildings, trees,
     poles: (N, 5) boxes) or None."""
     ego = world.ego_box()
+    ego_diagonal = np.hypot(ego[3], ego[4])
     for kind, boxes in (("vehicle", world.others), ("parked", world.parked), ("layout", layout)):
         if len(boxes):
-            d = boxes[:, :2] - ego[:2]
+            dx, dy = boxes[:, 0] - ego[0], boxes[:, 1] - ego[1]
             # circumcircles apart cannot overlap: skips the separating-axis test for almost every box
-            reach = 0.5 * (np.hypot(boxes[:, 3], boxes[:, 4]) + np.hypot(ego[3], ego[4]))
-            boxes = boxes[(np.abs(d).max(1) < 15.0) & (np.hypot(d[:, 0], d[:, 1]) <= reach)]
+            reach = 0.5 * (np.hypot(boxes[:, 3], boxes[:, 4]) + ego_diagonal)
+            boxes = boxes[(np.maximum(np.abs(dx), np.abs(dy)) < 15.0) & (np.hypot(dx, dy) <= reach)]
         if len(boxes) and boxes_overlap(ego, boxes).any():
             return kind
     return None

@@ -97,10 +97,15 @@ def fit_circle(points: np.ndarray) -> tuple[np.ndarray, float] | None:
     return (centre, radius) if 0 < radius < STRAIGHT_RADIUS else None
 
 
+def _clip(x: float, lo: float, hi: float) -> float:
+    """np.clip for one number, without its overhead (lo <= hi)."""
+    return min(max(x, lo), hi)
+
+
 def plan_point(waypoints: np.ndarray, t: float, dt: float) -> np.ndarray:
     """The plan's point t seconds ahead: linear between the origin and waypoints k * dt."""
     pts = np.vstack([np.zeros((1, 2)), waypoints])
-    u = np.clip(t / dt, 0, len(waypoints))
+    u = _clip(t / dt, 0.0, float(len(waypoints)))
     i = min(int(u), len(waypoints) - 1)
     return pts[i] + (u - i) * (pts[i + 1] - pts[i])
 
@@ -156,7 +161,7 @@ class Controller:
             self.speed_pid.reset()  # no wind-up while standing
             self.steer_pid.reset()
             return 0.0, -c.brake_accel
-        accel = float(np.clip(self.speed_pid.step(self.target - speed), -c.max_decel, c.max_accel))
+        accel = float(_clip(self.speed_pid.step(self.target - speed), -c.max_decel, c.max_accel))
         aim = arc_aim(wp, plan_point(wp, c.aim[command], c.waypoint_dt))
         steer = self.steer_pid.step(pursuit_steer(aim, c.wheelbase))
-        return float(np.clip(steer, -c.max_steer, c.max_steer)), accel
+        return float(_clip(steer, -c.max_steer, c.max_steer)), accel
