@@ -185,7 +185,8 @@ class Renderer:
                                 [s, c, (pose[1] - g.origin[1]) / g.resolution]])
         raster = cv2.transform(self._grid, to_raster)
         tex = cv2.transform(self._grid, to_raster * np.float32(g.resolution / TEXEL))
-        tex -= np.floor(tex * np.float32(1 / len(self._grain))) * np.float32(len(self._grain))
+        tiles = tex * np.float32(1 / len(self._grain))  # wrap into the texture's first tile
+        tex -= np.floor(tiles, out=tiles) * np.float32(len(self._grain))
         grain = cv2.remap(self._grain, tex, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
         mat = cv2.remap(g.materials, raster, None, cv2.INTER_NEAREST,
                         borderMode=cv2.BORDER_CONSTANT, borderValue=GRASS)

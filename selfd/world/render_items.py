@@ -78,6 +78,7 @@ class View:
     def __init__(self, camera: Camera, max_distance: float):
         self.camera, self.max_distance = camera, max_distance
         self.axes_t = np.ascontiguousarray(camera.axes.T)
+        self._focal, self._centre = camera.fx * SCALE, np.array([camera.cx * SCALE, camera.cy * SCALE])
 
     def cam(self, pts: np.ndarray) -> np.ndarray:
         """Ego-frame points (..., 3) -> camera coordinates (depth, right, down)."""
@@ -86,10 +87,10 @@ class View:
 
     def uv(self, cam: np.ndarray) -> np.ndarray:
         """Camera coordinates (..., 3) with depth > 0 -> fixed-point pixels int32 (..., 2)."""
-        c = self.camera
         with np.errstate(divide="ignore", invalid="ignore"):  # behind-camera points: never drawn
-            uv = cam[..., 1:] * (c.fx * SCALE) / cam[..., :1]
-            uv += (c.cx * SCALE, c.cy * SCALE)
+            uv = cam[..., 1:] * self._focal
+            uv /= cam[..., :1]
+            uv += self._centre
             np.minimum(np.maximum(uv, -1e6, out=uv), 1e6, out=uv)
             return uv.astype(np.int32, order="C")
 
@@ -117,7 +118,7 @@ def cull_items(view: View, pose, boxes: Boxes, lights: np.ndarray, light: Lighti
     pool_at gives the street-light pool brightness at world points (None: no pools)."""
     m, cam, cam_xy = len(lights), view.camera, view.camera.position[:2]
     xy = np.concatenate([np.asarray(boxes.xy, float).reshape(-1, 2), lights])
-    size = np.concatenate([np.asarray(boxes.size, float).reshape(-1, 3), np.broadcast_to(LAMP_SIZE, (m, 3))])
+    size = np.concatenate([np.asarray(boxes.size, float).reshape(-1, 3), LAMP_SIZE[None].repeat(m, 0)])
     rel = to_ego(pose, xy) - cam_xy
     dist = np.hypot(rel[:, 0], rel[:, 1])
     radius = 0.5 * np.hypot(size[:, 0], size[:, 1])
@@ -127,7 +128,7 @@ def cull_items(view: View, pose, boxes: Boxes, lights: np.ndarray, light: Lighti
     if not len(keep):
         return None
     kind = np.concatenate([np.asarray(boxes.kind, int), np.full(m, LAMP)])[keep]
-    base = np.concatenate([np.asarray(boxes.color, float).reshape(-1, 3), np.broadcast_to(LAMP_POST, (m, 3))])[keep]
+    base = np.concatenate([np.asarray(boxes.color, float).reshape(-1, 3), LAMP_POST[None].repeat(m, 0)])[keep]
     yaw = np.concatenate([np.asarray(boxes.yaw, float), np.zeros(m)])[keep] - pose[2]
     ego, size, h, n = rel[keep] + cam_xy, size[keep], size[keep, 2], len(keep)
     along = np.stack([np.cos(yaw), np.sin(yaw)], -1)
