@@ -76,18 +76,24 @@ class PID:
         return g.kp * error + g.ki * sum(self.errors) * self.dt + g.kd * (error - last) / self.dt
 
 
+def _from_origin(waypoints: np.ndarray) -> np.ndarray:
+    """The plan with the ego origin before its first waypoint, (K + 1, 2)."""
+    return np.concatenate([np.zeros((1, 2)), waypoints])
+
+
 def target_speed(waypoints: np.ndarray, dt: float) -> float:
     """Mean spacing of consecutive waypoints over their time step (the origin leads a
     single waypoint). Spacing between predicted points does not change as the ego moves
     along a plan, so a plan kept for several steps keeps its speed."""
-    pts = waypoints if len(waypoints) > 1 else np.vstack([np.zeros((1, 2)), waypoints])
-    return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).mean() / dt)
+    steps = np.diff(waypoints if len(waypoints) > 1 else _from_origin(waypoints), axis=0)
+    return float(np.sqrt((steps * steps).sum(1)).mean() / dt)  # np.linalg.norm(axis=1), without its overhead
 
 
 def fit_circle(points: np.ndarray) -> tuple[np.ndarray, float] | None:
     """Least-squares circle (Kasa fit) through (N, 2) points: centre and radius; None when
     the points are (nearly) collinear."""
-    a = np.column_stack([2 * points, np.ones(len(points))])
+    a = np.ones((len(points), 3))
+    a[:, :2] = 2 * points
     b = (points ** 2).sum(1)
     sol, _, rank, _ = np.linalg.lstsq(a, b, rcond=None)
     if rank < 3:
@@ -104,7 +110,7 @@ def _clip(x: float, lo: float, hi: float) -> float:
 
 def plan_point(waypoints: np.ndarray, t: float, dt: float) -> np.ndarray:
     """The plan's point t seconds ahead: linear between the origin and waypoints k * dt."""
-    pts = np.vstack([np.zeros((1, 2)), waypoints])
+    pts = _from_origin(waypoints)
     u = _clip(t / dt, 0.0, float(len(waypoints)))
     i = min(int(u), len(waypoints) - 1)
     return pts[i] + (u - i) * (pts[i + 1] - pts[i])
@@ -112,12 +118,12 @@ def plan_point(waypoints: np.ndarray, t: float, dt: float) -> np.ndarray:
 
 def arc_aim(waypoints: np.ndarray, aim: np.ndarray) -> np.ndarray:
     """The aim point moved onto the circle fitted through the origin and the waypoints."""
-    circle = fit_circle(np.vstack([np.zeros((1, 2)), waypoints]))
+    circle = fit_circle(_from_origin(waypoints))
     if circle is None:
         return aim
     centre, radius = circle
     d = aim - centre
-    n = np.linalg.norm(d)
+    n = np.sqrt(d @ d)  # np.linalg.norm, without its overhead
     return aim if n < 1e-9 else centre + radius * d / n
 
 
