@@ -53,16 +53,23 @@ def hazed(color: np.ndarray, share: np.ndarray, sky: np.ndarray) -> np.ndarray:
     return color + (sky - color) * share[..., None]
 
 
+def pair(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.stack([a, b], -1) for two float arrays of one shape, at a third of its overhead
+    (a frame stacks a few each)."""
+    out = np.empty(np.shape(a) + (2,))
+    out[..., 0], out[..., 1] = a, b
+    return out
+
+
 def to_ego(pose: tuple[float, float, float], xy: np.ndarray) -> np.ndarray:
     c, s = np.cos(pose[2]), np.sin(pose[2])
     d = np.asarray(xy, float) - pose[:2]
-    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+    return pair(c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1])
 
 
 def to_world(pose: tuple[float, float, float], xy: np.ndarray) -> np.ndarray:
     c, s = np.cos(pose[2]), np.sin(pose[2])
-    return np.stack([pose[0] + c * xy[..., 0] - s * xy[..., 1],
-                     pose[1] + s * xy[..., 0] + c * xy[..., 1]], -1)
+    return pair(pose[0] + c * xy[..., 0] - s * xy[..., 1], pose[1] + s * xy[..., 0] + c * xy[..., 1])
 
 
 def interval(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -131,7 +138,7 @@ def cull_items(view: View, pose, boxes: Boxes, lights: np.ndarray, light: Lighti
     base = np.concatenate([np.asarray(boxes.color, float).reshape(-1, 3), LAMP_POST[None].repeat(m, 0)])[keep]
     yaw = np.concatenate([np.asarray(boxes.yaw, float), np.zeros(m)])[keep] - pose[2]
     ego, size, h, n = rel[keep] + cam_xy, size[keep], size[keep, 2], len(keep)
-    along = np.stack([np.cos(yaw), np.sin(yaw)], -1)
+    along = pair(np.cos(yaw), np.sin(yaw))
     across = along[:, ::-1] * (-1, 1)
     local = CORNERS * size[:, None, :2]
     foot = ego[:, None] + local[..., :1] * along[:, None] + local[..., 1:] * across[:, None]

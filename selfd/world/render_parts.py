@@ -53,7 +53,9 @@ def _clip_near(quads: np.ndarray) -> list[np.ndarray]:
 
 def _columns(xy: np.ndarray, z: np.ndarray) -> np.ndarray:
     """Points above N ground points: xy N x 2, heights N x n -> N x n x 3."""
-    return np.concatenate([np.broadcast_to(xy[:, None], z.shape + (2,)), z[..., None]], -1)
+    out = np.empty(z.shape + (3,))
+    out[..., :2], out[..., 2] = xy[:, None], z
+    return out
 
 
 def _colors(c: np.ndarray) -> list:
@@ -171,11 +173,13 @@ def _light_parts(view: View, it: Items, light: Lighting, out: list, idx, pts, sh
     radius = (np.maximum(view.camera.fx * size * grow / np.maximum(cam[..., 0], NEAR), 0.6)
               * SCALE).astype(int).tolist()
     color = hazed(day * it.light[idx, None] + glow * gain, it.haze[idx, 4, None], light.sky_bottom)
-    colors, dim, faint = _colors(color), _colors(0.25 * color), _colors(0.3 * light.wet * gain * color)
-    uv = view.uv(cam).tolist()
+    colors, uv = _colors(color), view.uv(cam).tolist()
     halo = size >= 0.2 and light.sun.max() < 0.2
     wet = light.wet * gain > 0
+    if halo:
+        dim = _colors(0.25 * color)
     if wet:  # the reflection runs from below the light to its mirror image
+        faint = _colors(0.3 * light.wet * gain * color)
         ground, mirror = (view.uv(view.cam(pts * (1, 1, z))).tolist() for z in (0, -1))
     for i, j in zip(*(n.tolist() for n in np.nonzero(ok))):
         r = radius[i][j]
