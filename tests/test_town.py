@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from selfd.errors import SelfdError
-from selfd.world.routes import DS, LaneGraph, Path, command_for_turn, path_geometry
+from selfd.world.routes import DS, LaneGraph, Path, command_for_turn, nearest_samples, path_geometry
 from selfd.world.scene import BUILDING, CROSSWALK, GRASS, KERB, MARKING, POLE, ROAD, SIDEWALK, VEHICLE
 from selfd.data.schema import FORWARD, LEFT, RIGHT
 from selfd.world.town import TownConfig, make_town
@@ -128,6 +128,18 @@ def test_path_geometry_follows_its_samples_through_extend_and_trim():
     step = np.linalg.norm(np.diff(path.xy, axis=0), axis=1)
     assert np.allclose(step, DS, atol=0.05)
     assert np.hypot(*(path.xy[-1] - lanes.lanes[path.edges[-1]][-1])) < DS
+
+
+def test_nearest_samples_is_path_index_for_many_paths():
+    lanes = LaneGraph(make_town(TownConfig(seed=5, blocks=(2, 2))))
+    paths = [Path(lanes, de, s_start=3.0 * de) for de in range(6)]
+    for p in paths[::2]:
+        p.trim(p.s0 + 7.3)
+    rng = np.random.default_rng(0)
+    s0, count = np.array([p.s0 for p in paths]), np.array([len(p.xy) for p in paths])
+    for _ in range(200):  # inside, beyond both ends, and exactly half-way between samples
+        s = s0 + rng.choice([rng.uniform(-5, 80), DS * (rng.integers(-3, 200) + 0.5)], len(paths))
+        assert nearest_samples(s0, count, s) == [p.index(x) for p, x in zip(paths, s.tolist())]
 
 
 def test_turn_labels():

@@ -229,6 +229,12 @@ class Maneuver:
     node: int
 
 
+def nearest_samples(s0: np.ndarray, count: np.ndarray, s: np.ndarray) -> list[int]:
+    """Path.index for many paths at once (path k: first sample at arc length s0[k], count[k]
+    samples): the sample nearest s[k] on each. np.rint rounds half to even, as round() does."""
+    return np.minimum(np.maximum(np.rint((s - s0) / DS), 0), count - 1).astype(int).tolist()
+
+
 class Path:
     """A route as a centre line sampled every DS metres; the arc length of sample i is
     s0 + i * DS, measured from where the route began (it stays valid when the front is trimmed).
@@ -259,6 +265,7 @@ class Path:
         return self.s0 + (len(self.xy) - 1) * DS
 
     def index(self, s: float) -> int:
+        """The sample nearest arc length s (the first or last beyond the ends)."""
         return min(max(int(round((s - self.s0) / DS)), 0), len(self.xy) - 1)
 
     def extend(self, de: int) -> None:

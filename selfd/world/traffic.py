@@ -9,13 +9,14 @@ from __future__ import annotations
 
 from collections import defaultdict
 from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 from tqdm import tqdm
 
 from selfd.data.schema import EGO_LENGTH, EGO_WIDTH, FORWARD
 from selfd.errors import SelfdError
-from selfd.world.routes import DS, LaneGraph, Path
+from selfd.world.routes import DS, LaneGraph, Path, nearest_samples
 from selfd.world.town import CAR_PAINT, Town
 
 HORIZON = 120.0  # metres of route kept planned ahead of each vehicle
@@ -59,7 +60,8 @@ class DriverProfile:
 
 def step(state: np.ndarray, steer, accel, dt: float, wheelbase) -> np.ndarray:
     """Kinematic bicycle model about the centre (x, y, yaw, speed) (..., 4); no reversing."""
-    x, y, yaw, v = np.moveaxis(np.asarray(state, np.float64), -1, 0)
+    state = np.asarray(state, np.float64)
+    x, y, yaw, v = state[..., 0], state[..., 1], state[..., 2], state[..., 3]
     beta = np.arctan(0.5 * np.tan(np.clip(steer, -MAX_STEER, MAX_STEER)))
     yaw_new = yaw + v / (0.5 * np.asarray(wheelbase)) * np.sin(beta) * dt
     out = [x + v * np.cos(yaw + beta) * dt, y + v * np.sin(yaw + beta) * dt,
@@ -321,16 +323,16 @@ class TrafficWorld:
         n, (first, stride, last) = len(self.drivers), LOOK_SLICE
         pts, ahead = np.empty((n, len(LOOK), 2)), np.tile(AHEAD, (n, 1))
         target, v_target = np.empty((n, 2)), np.empty(n)
-        for i, d in enumerate(self.drivers):
-            p, v = d.path, self.state.item(i, 3)
-            i0 = p.index(d.s)
+        paths, s, v = [d.path for d in self.drivers], np.array([d.s for d in self.drivers]), self.state[:, 3]
+        at = partial(nearest_samples, np.array([p.s0 for p in paths]), np.array([len(p.xy) for p in paths]))
+        here, aim, speed_at = at(s), at(s + np.minimum(np.maximum(3.0 + 0.5 * v, 4.0), 10.0)), at(s + 0.5 * v + 0.5)
+        for i, (d, p, i0) in enumerate(zip(self.drivers, paths, here)):
             win = p.xy[i0 + first:i0 + last + 1:stride]  # a view; padded at a route's end
             m = len(win)
             pts[i, :m] = win
             if m < len(LOOK):
                 pts[i, m:], ahead[i, m:] = p.xy[-1], (len(p.xy) - 1 - i0) * DS
-            target[i] = p.xy[p.index(d.s + min(max(3.0 + 0.5 * v, 4.0), 10.0))]
-            v_target[i] = d.planned_speed[p.index(d.s + 0.5 * v + 0.5)]
+            target[i], v_target[i] = p.xy[aim[i]], d.planned_speed[speed_at[i]]
         return pts, ahead, target, v_target
 
     def _leads(self, pts: np.ndarray, ahead: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
