@@ -173,7 +173,7 @@ class _Driver:
 
 def _axis_points(boxes: np.ndarray) -> np.ndarray:
     """(N, 5) boxes -> (N, 5, 2) points spaced along each box's length axis."""
-    t = np.stack([np.cos(boxes[:, 2]), np.sin(boxes[:, 2])], -1)
+    t = np.column_stack([np.cos(boxes[:, 2]), np.sin(boxes[:, 2])])
     return boxes[:, None, :2] + AXIS[None, :, None] * boxes[:, 3, None, None] * t[:, None]
 
 
@@ -345,9 +345,9 @@ class TrafficWorld:
         s_hit = np.full((n, n), np.inf)
         pi, qj = pts[i, :, None], q[j, None]  # (pairs, look, 1, 2), (pairs, 1, 5, 2)
         d2 = (pi[..., 0] - qj[..., 0]) ** 2 + (pi[..., 1] - qj[..., 1]) ** 2  # (pairs, look, 5)
-        k = d2.argmin(1)
-        dmin = np.take_along_axis(d2, k[:, None], 1)[:, 0]
-        hit = np.where(dmin < thr[i, j, None], np.take_along_axis(ahead[i], k, 1), np.inf)
+        k = d2.argmin(1)  # (pairs, 5): the look-ahead sample nearest each axis point
+        dmin = d2[np.arange(len(k))[:, None], k, np.arange(len(AXIS))]  # (take_along_axis is 4x slower)
+        hit = np.where(dmin < thr[i, j, None], ahead[i[:, None], k], np.inf)
         s_hit[i, j] = hit.min(-1)
         j = s_hit.argmin(1)
         gap = s_hit[np.arange(n), j] - length / 2
