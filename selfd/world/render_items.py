@@ -73,10 +73,14 @@ def to_world(pose: tuple[float, float, float], xy: np.ndarray) -> np.ndarray:
 
 
 def interval(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Min and max over the last axis of length 4 (faster than .min/.max on tiny axes)."""
+    """Min and max of the first 4 along the last axis (faster than .min/.max on tiny axes)."""
     a, b, c, d = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
-    low, high = np.minimum(np.minimum(a, b), np.minimum(c, d)), np.maximum(np.maximum(a, b), np.maximum(c, d))
-    return low, high
+    return lowest(p), np.maximum(np.maximum(a, b), np.maximum(c, d))
+
+
+def lowest(p: np.ndarray) -> np.ndarray:
+    """interval(p)'s min alone."""
+    return np.minimum(np.minimum(p[..., 0], p[..., 1]), np.minimum(p[..., 2], p[..., 3]))
 
 
 class View:

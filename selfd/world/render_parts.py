@@ -10,7 +10,7 @@ import numpy as np
 
 from selfd.world.appearance import Lighting
 from selfd.world.render_items import (CAR_HEIGHT, CORNERS, LAMP, LAMP_RGB, NEAR, NEXT, SCALE, SHIFT,
-                                      Items, View, draw_order, hazed, interval)
+                                      Items, View, draw_order, hazed, lowest)
 from selfd.world.scene import BUILDING, POLE, TREE, VEHICLE
 
 L8 = cv2.LINE_8
@@ -66,7 +66,7 @@ def _colors(c: np.ndarray) -> list:
 def face_parts(view: View, it: Items, light: Lighting, out: list) -> None:
     """Visible faces of buildings, vehicles and unknown kinds; near-plane clipped if needed."""
     box = (it.kind != TREE) & (it.kind != POLE) & (it.kind != LAMP)  # np.isin is slow on small arrays
-    clipped = (interval(it.cam[:, :4, 0])[0] < NEAR) | (interval(it.cam[:, 4:, 0])[0] < NEAR)
+    clipped = (lowest(it.cam[:, :4, 0]) < NEAR) | (lowest(it.cam[:, 4:, 0]) < NEAR)
     k, f = np.nonzero(box[:, None] & it.visible)
     cut = clipped[k]
     uv, colors = np.ascontiguousarray(it.uv[k[:, None], FACES[f]]), _colors(it.color[k, f])
@@ -106,11 +106,12 @@ def window_parts(view: View, it: Items, light: Lighting, out: list) -> None:
     z_dir = view.axes_t[2]
     lo, hi = cam_a + s0[:, None] * cam_u, cam_a + (s0 + width[face])[:, None] * cam_u
     bottom, top = z0[:, None] * z_dir, (z0 + WIN_H)[:, None] * z_dir
-    cam = np.stack([lo + bottom, hi + bottom, hi + top, lo + top], 1)
+    cam = np.empty((len(face), 4, 3))  # the window's corners (np.stack is slower)
+    cam[:, 0], cam[:, 1], cam[:, 2], cam[:, 3] = lo + bottom, hi + bottom, hi + top, lo + top
     cell = np.round(it.world[k[face]] * 10).astype(np.int64)
     key = (cell[:, 0] * 73856093) ^ (cell[:, 1] * 19349663) ^ (f[face] * 83492791) ^ (row * 5039) ^ col
     lit = (key * 2654435761 >> 9) % 1000 < light.lit_windows * 1000
-    sel = np.flatnonzero(interval(cam[..., 0])[0] >= NEAR)
+    sel = np.flatnonzero(lowest(cam[..., 0]) >= NEAR)
     group = face[sel] * 2 + lit[sel]
     order = np.argsort(group, kind="stable")
     sel, group = sel[order], group[order]
@@ -145,7 +146,7 @@ def vehicle_parts(view: View, it: Items, light: Lighting, out: list) -> None:
     outward = edge[..., ::-1] * (1, -1)  # corners run counter-clockwise
     show[:, :4] = ((view.camera.position[:2] - (cab + cab[:, NEXT]) / 2) * outward).sum(-1) > 0
     show[:, 4] = car & (h < view.camera.mount_height)
-    show &= (interval(cam[..., 0])[0] >= NEAR)[:, None]
+    show &= (lowest(cam[..., 0]) >= NEAR)[:, None]
     wall, haze, sky = it.color[v], it.haze[v, :, None], light.sky_bottom
     glass = 0.3 * (wall - sky * haze) + sky * (0.12 + 0.88 * haze)
     glass[:, 4] = wall[:, 4]  # the roof
