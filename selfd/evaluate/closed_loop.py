@@ -255,7 +255,7 @@ def planner_policy(model, device: str = "auto") -> PlannerPolicy:
 def ego_to_world(points: np.ndarray, pose) -> np.ndarray:
     x, y, yaw = pose
     c, s = np.cos(yaw), np.sin(yaw)
-    return np.stack([x + c * points[:, 0] - s * points[:, 1], y + s * points[:, 0] + c * points[:, 1]], -1)
+    return np.column_stack([x + c * points[:, 0] - s * points[:, 1], y + s * points[:, 0] + c * points[:, 1]])
 
 
 def _as_array(boxes: Boxes) -> np.ndarray:

@@ -71,11 +71,9 @@ def face_parts(view: View, it: Items, light: Lighting, out: list) -> None:
     cut = clipped[k]
     uv, colors = np.ascontiguousarray(it.uv[k[:, None], FACES[f]]), _colors(it.color[k, f])
     polys = iter(_clip_near(it.cam[k[cut][:, None], FACES[f[cut]]]) if cut.any() else ())
-    cut, k = cut.tolist(), k.tolist()
-    for n in range(len(k)):
-        pts = view.uv(next(polys)) if cut[n] else uv[n]
-        if len(pts) >= 3:
-            out.append((k[n], cv2.fillConvexPoly, (pts, colors[n], L8, SHIFT)))
+    quads = [view.uv(next(polys)) if c else q for c, q in zip(cut.tolist(), uv)]
+    out.extend((n, cv2.fillConvexPoly, (q, c, L8, SHIFT))
+               for n, q, c in zip(k.tolist(), quads, colors) if len(q) >= 3)
 
 
 def window_parts(view: View, it: Items, light: Lighting, out: list) -> None:
@@ -151,8 +149,8 @@ def vehicle_parts(view: View, it: Items, light: Lighting, out: list) -> None:
     glass = 0.3 * (wall - sky * haze) + sky * (0.12 + 0.88 * haze)
     glass[:, 4] = wall[:, 4]  # the roof
     colors, uv = _colors(glass), np.ascontiguousarray(view.uv(cam)[:, FACES])
-    for i, f in zip(*np.nonzero(show)):
-        out.append((v[i], cv2.fillConvexPoly, (uv[i, f], colors[i][f], L8, SHIFT)))
+    out.extend((v[i], cv2.fillConvexPoly, (uv[i, f], colors[i][f], L8, SHIFT))
+               for i, f in zip(*(n.tolist() for n in np.nonzero(show))))
     # lamps at 15 % and 85 % of the front edge (corner 3 -> 0) and the rear edge (1 -> 2)
     start, end = foot[:, [3, 3, 1, 1]], foot[:, [0, 0, 2, 2]]
     xy = start + (end - start) * np.array([0.15, 0.85, 0.15, 0.85])[:, None]

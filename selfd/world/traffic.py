@@ -114,12 +114,12 @@ class _Driver:
     def project(self, x: float, y: float) -> float:
         """Move s to the path point nearest (x, y); return the signed lateral offset (+left)."""
         p, lat, last = self.path, 0.0, len(self.path.xy) - 2
-        xy, tangent = p.xy, p.tangent
+        xy, tangent, s0, end = p.xy, p.tangent, p.s0, p.end_s
         for _ in range(3):  # scalar code: this runs for every vehicle at every step
-            i = min(max(int((self.s - p.s0) / DS), 0), last)
+            i = min(max(int((self.s - s0) / DS), 0), last)
             ax, ay, tx, ty = xy.item(i, 0), xy.item(i, 1), tangent.item(i, 0), tangent.item(i, 1)
             along = (x - ax) * tx + (y - ay) * ty
-            self.s = min(max(p.s0 + i * DS + along, p.s0), p.end_s)
+            self.s = min(max(s0 + i * DS + along, s0), end)
             lat = (y - ay) * tx - (x - ax) * ty
             if 0.0 <= along < DS or (i == 0 and along < 0) or (i == last and along > 0):
                 break
