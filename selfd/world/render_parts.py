@@ -10,7 +10,7 @@ import numpy as np
 
 from selfd.world.appearance import Lighting
 from selfd.world.render_items import (CAR_HEIGHT, CORNERS, LAMP, LAMP_RGB, NEAR, NEXT, SCALE, SHIFT,
-                                      Items, View, draw_order, hazed, lowest)
+                                      Items, View, draw_order, hazed, lowest, pair)
 from selfd.world.scene import BUILDING, POLE, TREE, VEHICLE
 
 L8 = cv2.LINE_8
@@ -197,11 +197,11 @@ def tree_parts(view: View, it: Items, light: Lighting, out: list) -> None:
         return
     xy, h = it.foot[t].mean(1), it.height[t]
     r = 0.5 * np.linalg.norm(it.foot[t, 0] - it.foot[t, 2], axis=1) / np.sqrt(2)
-    cam = view.cam(_columns(xy, np.stack([0 * h, 0.62 * h], 1)))
+    cam = view.cam(_columns(xy, pair(0 * h, 0.62 * h)))
     ok = (cam[:, 1, 0] >= NEAR + r) & (cam[:, 0, 0] >= NEAR)
     uv = view.uv(cam)
     scale = view.camera.fx / np.maximum(cam[:, 1, 0], NEAR)
-    axes = np.stack([r, 0.4 * h], 1) * scale[:, None] * SCALE
+    axes = pair(r, 0.4 * h) * scale[:, None] * SCALE
     high = (uv[:, 1] - axes * (0.25, 0.3)).astype(int).tolist()
     thick = np.maximum(1, 0.3 * scale).astype(int).tolist()
     trunk = _colors(hazed(TRUNK * it.light[t], it.haze[t, 4], light.sky_bottom))
@@ -222,7 +222,7 @@ def pole_parts(view: View, it: Items, light: Lighting, out: list) -> None:
         return
     xy = it.foot[p].mean(1)
     width = np.linalg.norm(it.foot[p, 0] - it.foot[p, 1], axis=1)
-    ends = view.cam(_columns(xy, np.stack([0 * width, it.height[p]], 1)))
+    ends = view.cam(_columns(xy, pair(0 * width, it.height[p])))
     uv = view.uv(ends).tolist()
     thick = np.maximum(1, np.round(view.camera.fx * width / np.maximum(ends[:, 0, 0], NEAR)))
     thick = thick.astype(int).tolist()
