@@ -7,6 +7,9 @@ of its rounds, so contention from other work on the cores hits them alike. The t
 loader, augmentation, logging) runs with the fastest variant's settings, interleaved with that
 variant's raw step; its epoch end (sums, last.pt) is timed apart, as a share of a laptop epoch. torch.compile is not among the variants: on this CPU its first
 compile of the step takes minutes, longer than a laptop-profile training (see performance.md).
+Where the rest of the peak goes: torch's profiler over one call of the fastest step gives the
+convolutions' share of its time and the time of their backward over their forward (the backward
+does twice the forward's FLOPs, so 2 is the GEMM-bound ideal; oneDNN's weight gradients run slower).
 """
 from __future__ import annotations
 
@@ -110,9 +113,27 @@ def run() -> list[Result]:
                "trainer": trainer_steps(dataset, tmp, VARIANTS[best]["channels_last"], ends)}
         pair = interleaved(fns, ROUNDS)
         pair["epoch end"] = statistics.median(ends)
+        convs = conv_profile(raw_steps(batch, **VARIANTS[best]))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    return _results(step, best, pair, gemm, backbone, heads)
+    return _results(step, best, pair, gemm, backbone, heads) + _conv_results(*convs, best)
+
+
+def conv_profile(call) -> tuple[float, float, float]:
+    """(convolution forward, convolution backward, all) self CPU seconds of one call."""
+    from torch.profiler import ProfilerActivity, profile
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        call()
+    times = {e.key: e.self_cpu_time_total / 1e6 for e in prof.key_averages()}
+    return (times.get("aten::mkldnn_convolution", 0.0), times.get("aten::convolution_backward", 0.0),
+            sum(times.values()))
+
+
+def _conv_results(forward: float, backward: float, total: float, best: str) -> list[Result]:
+    note = f"{best}, torch profiler, self CPU time of one call of {STEPS} steps"
+    return [Result("convolutions' share of the step", 100 * (forward + backward) / total, "%", note=note),
+            Result("convolution backward / forward time", backward / max(forward, 1e-9), "x",
+                   note=f"2 = GEMM-bound (twice the FLOPs); {note}")]
 
 
 def _results(step, best, pair, gemm, backbone, heads) -> list[Result]:
