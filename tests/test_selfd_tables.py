@@ -42,13 +42,16 @@ def test_every_row_reads_one_teacher_and_no_target_frame_before_evaluation():
         nodes = cell.plan.nodes
         if "teacher" in nodes:
             assert nodes["teacher"].ref == teacher
-        learning = [n for n in nodes.values() if n.stage in ("train", "label")]
+        # what learns or makes labels: the odometry of the web video too (no_whatif, vo)
+        learning = [n for n in nodes.values() if n.stage in ("train", "label", "odometry")]
         read = {ref for n in learning for ref in n.inputs.values()}
         allowed = {nodes["prepare.nuscenes_boston.train"].ref} | {n.ref for n in learning}
         allowed |= {nodes[r].ref for r in nodes if r == "prepare.web.train"}
         assert read <= allowed, f"{cell.row} trains on {read - allowed}"
     assert by_row["finetuned_fixmatch"].plan.nodes["train"].inputs.keys() == {"data", "unlabelled"}
     assert "teacher" not in by_row["finetuned_vo"].plan.nodes["label.1"].inputs
+    vo = by_row["finetuned_vo"].plan.nodes
+    assert vo["odometry"].inputs == {"frames": vo["prepare.web.train"].ref}
     assert "prior" in by_row["finetuned_whatif_prior"].plan.nodes["label.1"].inputs
 
 
