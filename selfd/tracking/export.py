@@ -96,9 +96,9 @@ def _profile_records(root: Path, profile: str, table: str) -> list[dict]:
 
 def read_exports(root: str | Path, table: str) -> list[dict]:
     """The records of `table` in every profile's export under `root` (none when it is absent)."""
-    profiles = sorted({p.parent.name for p in Path(root).glob(f"*/{table}*")
-                       if p.name == table and p.is_dir() or p.name == f"{table}.jsonl"})
-    return [r for profile in profiles for r in _profile_records(Path(root), profile, table)]
+    root = Path(root)
+    profiles = sorted({p.parent.name for p in [*root.glob(f"*/{table}/"), *root.glob(f"*/{table}.jsonl")]})
+    return [r for profile in profiles for r in _profile_records(root, profile, table)]
 
 
 def merge(old: list[dict], new: list[dict]) -> list[dict]:
