@@ -243,3 +243,32 @@ def test_night_harder_compares_disjoint_day_and_night_scenes(offset, status):
     verdict = night_harder("bev_planner", ("nuscenes_singapore", "waymo"))(data)
     assert verdict.status == status, verdict
     assert "Day" in verdict.evidence or "day" in verdict.evidence
+
+
+def _relit_runs(night_offset: float, seeds=(0, 1, 2)) -> pd.DataFrame:
+    """bev_planner runs on relit twins: the same 40 scenes per target at day and at night, whose
+    drives differ far more (sd 0.3) than the light does (the offset)."""
+    rng, records = np.random.default_rng(4), []
+    for seed in seeds:
+        rec = {"run_id": f"b-{seed}", "start_time": seed, "tags.row": "bev_planner", "tags.seed": str(seed),
+               "tags.profile": "smoke", "tags.data": "synthetic", "scenes": {}}
+        for target in ("nuscenes_singapore", "waymo"):
+            day = _scene_effect(seed) + 0.02 * rng.standard_normal(SCENES)
+            for light, values in (("day", day), ("night", day + night_offset + 0.02 * rng.standard_normal(SCENES))):
+                rec[f"metrics.{target}_{light}/all/ade"] = float(values.mean())
+                rec["scenes"][f"{target}_{light}"] = {"all": {f"{target}-val-{i:05d}": {"ade": float(v), "n": 8}
+                                                              for i, v in enumerate(values)}}
+        records.append(rec)
+    return pd.DataFrame(records)
+
+
+@pytest.mark.parametrize("offset, status", [(0.05, HOLDS), (-0.05, FAILS), (0.0, UNRESOLVED)])
+def test_night_harder_pairs_the_scenes_of_relit_twins(offset, status):
+    """A 5 % night effect under a 30 % scene spread: resolved scene by scene, not by the subsets."""
+    data = _data(_relit_runs(offset), BY_NAME["harsh"])
+    verdict = night_harder("bev_planner", ("nuscenes_singapore", "waymo"))(data)
+    assert verdict.status == status, verdict
+    assert "relit day" in verdict.evidence and "40 scenes" in verdict.evidence
+    a = (("bev_planner", "waymo_day"), ("bev_planner", "waymo_night"))
+    assert compare(data, *a).interval.hi - compare(data, *a).interval.lo > \
+        2 * (compare(data, *a, paired=True).interval.hi - compare(data, *a, paired=True).interval.lo)

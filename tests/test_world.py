@@ -74,6 +74,23 @@ def test_night_scenes_are_darker():
     assert np.mean(light["night"]) < 0.5 * np.mean(light["day"])
 
 
+def test_a_relit_twin_is_the_same_scenes_in_other_light():
+    """time_of_day relights a split: every scene's drive, labels and weather stay; only the light changes."""
+    base = SplitSpec("waymo", "val", 1, SMALL)
+    for scene in range(3):
+        day, night = (render_scene(SplitSpec("waymo", "val", 1, SMALL, time_of_day=t), scene)[:2]
+                      for t in ("day", "night"))
+        original = render_scene(base, scene)[:2]
+        for a, b, c in zip(day, night, original):
+            assert a.meta["scene"] == b.meta["scene"] == c.meta["scene"]
+            assert (a.meta["time_of_day"], b.meta["time_of_day"]) == ("day", "night")
+            assert a.meta["weather"] == b.meta["weather"] == c.meta["weather"]
+            np.testing.assert_array_equal(a.waypoints, b.waypoints)
+            np.testing.assert_array_equal(a.waypoints, c.waypoints)
+            assert a.speed == b.speed and a.command == b.command
+            assert b.image.mean() < 0.5 * a.image.mean()
+
+
 def test_prepare_is_deterministic_and_seeded(tmp_path, run_cli):
     common = ["source=argoverse", "samples=50", "image_size=[48,32]", "workers=2"]
     for name, seed in (("a", 0), ("b", 0), ("c", 1)):
@@ -129,6 +146,8 @@ def test_val_splits_have_power_in_unseen_towns():
     (["source=waymo", "samples=5", "out=/proc/none/x"], "cannot write here"),
     (["source=waymo", "split=test", "samples=5", "out=x"], "unknown split 'test'"),
     (["source=waymo", "colour=red", "out=x"], "unknown option 'colour'"),
+    (["source=waymo", "time_of_day=noon", "samples=5", "out=x"], "unknown time_of_day 'noon'"),
+    (["source=web", "time_of_day=night", "out=x"], "cannot be relit"),
 ])
 def test_prepare_bad_input_is_one_line(tmp_path, monkeypatch, run_cli, args, message):
     monkeypatch.chdir(tmp_path)

@@ -24,3 +24,4 @@ datasets:
   waymo: {source: waymo, root: '${data.roots.waymo}', split: waymo, camera: waymo,
           val: {root: '${data.val_roots.waymo}'}}
   web: {source: video, root: '${data.roots.web}', split: web, camera: null, fps: 2.0}
+harsh_targets: [nuscenes_singapore, argoverse, waymo]   # Table 3's (real video has no relit twins)

@@ -11,3 +11,12 @@ datasets:
   waymo: {source: waymo, camera: waymo}
   web: {source: web, camera: null, hours: '${profile.web_hours}',
         seconds_per_hour: '${profile.web_seconds_per_hour}'}
+  # relit twins of a target's val split (selfd.data.prepare time_of_day): the same scenes, all at
+  # day or all at night, so Table 3's "night is harder" gate compares scene by scene (claims.py)
+  nuscenes_singapore_day: {source: nuscenes_singapore, camera: nuscenes_singapore, time_of_day: day}
+  nuscenes_singapore_night: {source: nuscenes_singapore, camera: nuscenes_singapore, time_of_day: night}
+  waymo_day: {source: waymo, camera: waymo, time_of_day: day}
+  waymo_night: {source: waymo, camera: waymo, time_of_day: night}
+# Table 3's targets: the paper's three and the relit twins (real data has no twins)
+harsh_targets: [nuscenes_singapore, argoverse, waymo, nuscenes_singapore_day, nuscenes_singapore_night,
+                waymo_day, waymo_night]

@@ -5,7 +5,8 @@ name: harsh
 title: Generalization to Harsh Conditions
 cell: selfd
 seeded: true
-overrides: [source=nuscenes_boston, 'targets=[nuscenes_singapore,argoverse,waymo]', labeler=whatif_uniform]
+# targets: data.harsh_targets, the three targets and (embedded world) their relit day / night twins
+overrides: [source=nuscenes_boston, 'targets=${data.harsh_targets}', labeler=whatif_uniform]
 rows:
   blind: [table.cell=blind]      # control: per-command regression on speed, no image
   bev_planner: [table.cell=supervised]

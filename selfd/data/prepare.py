@@ -52,6 +52,7 @@ class PrepareArgs:
     seconds_per_hour: float = 3600.0  # web preset: driving seconds rendered per nominal hour
     video_fps: float = 10.0  # web preset: frame rate of the rendered mp4s
     clip_seconds: float | None = None  # web preset: every clip this long (None: the preset's 20-30 s)
+    time_of_day: str | None = None  # world: every scene at this time of day, a relit twin of the split
     overwrite: bool = False
 
 
@@ -75,6 +76,9 @@ def source_kind(args: PrepareArgs) -> str:
     kind = ADAPTER if args.root else WORLD
     if args.kind == WORLD and kind != WORLD:
         raise SelfdError(f"kind=world but source={args.source} root={args.root} is real data")
+    if args.time_of_day is not None and (kind != WORLD or args.source == "web"):
+        raise SelfdError(f"time_of_day={args.time_of_day} relights a world preset's split; "
+                         f"source={args.source} cannot be relit")
     return kind
 
 
@@ -97,7 +101,7 @@ def world_spec(args: PrepareArgs) -> SplitSpec:
     if args.samples is None and not args.scale > 0:
         raise SelfdError(f"scale must be > 0, got {args.scale}")
     n = args.samples or round(preset.paper_samples * args.scale * (VAL_FRACTION if split == "val" else 1))
-    return SplitSpec(args.source, split, max(1, n), args.size, args.seed)
+    return SplitSpec(args.source, split, max(1, n), args.size, args.seed, time_of_day=args.time_of_day)
 
 
 def source_samples(args: PrepareArgs, kind: str, scan: VideoScan) -> tuple[Iterator[Sample], int | None]:

@@ -92,10 +92,11 @@ def _combine(verdicts: list[Verdict]) -> Verdict:
 
 
 def _gain_verdict(data: TableData, a: tuple, b: tuple, subset: str, metric: str,
-                  threshold: float = 0.0, relative: bool = False, subset_b: str | None = None) -> Verdict | None:
+                  threshold: float = 0.0, relative: bool = False, subset_b: str | None = None,
+                  paired: bool | None = None) -> Verdict | None:
     """Cell a better than cell b (by more than `threshold`, relative: as a fraction of b); b on
-    `subset_b` where given."""
-    c = compare(data, a, b, subset, metric, subset_b)
+    `subset_b` where given; `paired` as selfd.report.paired.compare's."""
+    c = compare(data, a, b, subset, metric, subset_b, paired)
     if c is None:
         return None
     g = gain(c.interval, better_sign(metric))
@@ -183,9 +184,18 @@ def image_gate(row: str, source: str = SOURCE, factor: float = GATE_FACTOR) -> C
 
 
 def night_harder(row: str, targets: tuple[str, ...], metric: str = "ade") -> Callable[[TableData], Verdict]:
-    """Row's day error is below its night error on each target (disjoint scenes: unpaired)."""
+    """Row's day error is below its night error on each target. Where the target has relit twins
+    (<target>_day, <target>_night: its val scenes all at day, all at night) they are compared
+    scene by scene, so only the light differs; else its day and night subsets, whose disjoint
+    scenes also differ in how they drive (unpaired, and confounded by it)."""
+    def one(data, t):
+        twins = {f"{t}_day", f"{t}_night"}
+        if twins <= set(_targets(data, (row,), metric, "all")):
+            return _gain_verdict(data, (row, f"{t}_day"), (row, f"{t}_night"), "all", metric, paired=True)
+        return _gain_verdict(data, (row, t), (row, t), "day", metric, subset_b="night")
+
     def check(data):
-        parts = [v for t in targets if (v := _gain_verdict(data, (row, t), (row, t), "day", metric, subset_b="night"))]
+        parts = [v for t in targets if (v := one(data, t))]
         return _combine(parts) if parts else _missing([row], "day and night evaluations")
     return check
 

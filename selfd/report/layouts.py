@@ -29,7 +29,11 @@ def __getattr__(name: str):
 
 DATASETS = ("nuscenes_boston", "nuscenes_singapore", "argoverse", "waymo")
 DATASET_LABELS = {"nuscenes_boston": "nS-Boston", "nuscenes_singapore": "nS-Singapore",
-                  "argoverse": "Argoverse", "waymo": "Waymo", "town1": "Town 1", "town2": "Town 2"}
+                  "argoverse": "Argoverse", "waymo": "Waymo", "town1": "Town 1", "town2": "Town 2",
+                  # relit twins (conf/data/synthetic.yaml): a target's val scenes all at day or night
+                  "nuscenes_singapore_day": "nS-Singapore relit day",
+                  "nuscenes_singapore_night": "nS-Singapore relit night",
+                  "waymo_day": "Waymo relit day", "waymo_night": "Waymo relit night"}
 
 LOWER_IS_BETTER = ("ade", "fde", "coll", "coll_per_10km")
 HIGHER_IS_BETTER = ("sr", "rc")

@@ -94,9 +94,10 @@ def _scene_interval(scenes_a: list[dict], scenes_b: list[dict], paired: bool) ->
 
 
 def compare(data: TableData, a: tuple, b: tuple, subset: str = "all", metric: str = "ade",
-            subset_b: str | None = None) -> Comparison | None:
+            subset_b: str | None = None, paired: bool | None = None) -> Comparison | None:
     """Cell a = (row, target) on `subset` against cell b on `subset_b` (default the same); None
-    when either has no number. Scenes pair only on the same target and subset."""
+    when either has no number. Scenes pair on the same target and subset, or where `paired`
+    says the two targets hold the same scenes (a relit twin)."""
     subset_b = subset_b or subset
     sa, sb = stat(data.stats, a[0], metric, a[1], subset), stat(data.stats, b[0], metric, b[1], subset_b)
     if sa is None or sb is None:
@@ -113,7 +114,7 @@ def compare(data: TableData, a: tuple, b: tuple, subset: str = "all", metric: st
               for runs, (_, t, sub) in zip((runs_a, runs_b), sides)]
     why = "no per-scene data"
     if seeds and all(x is not None for side in scenes for x in side):
-        iv, n = _scene_interval(*scenes, paired=same)
+        iv, n = _scene_interval(*scenes, paired=same if paired is None else paired)
         if n >= MIN_SCENES:
             return Comparison(show(a[0], sa), show(b[0], sb), where, iv,
                               f"{len(seeds)} seed{'s' * (len(seeds) > 1)} × {n} scenes")

@@ -18,7 +18,7 @@ from tqdm import tqdm
 from selfd.core.camera import Camera
 from selfd.data.schema import DT, K, Sample, to_ego_frame
 from selfd.errors import SelfdError
-from selfd.world.appearance import Appearance, get_palette, paint_boxes, random_appearance
+from selfd.world.appearance import TIMES, Appearance, get_palette, paint_boxes, random_appearance
 from selfd.world.presets import Preset, draw, get_preset
 from selfd.world.render import Renderer
 from selfd.world.scene import VEHICLE, Boxes
@@ -44,9 +44,14 @@ class SplitSpec:
     # every scene this long; None: drawn from the preset's scene_seconds (the smoke profile's
     # short web clips, selfd/world/webvideo.py). The other draws are the same either way.
     scene_seconds: float | None = None
+    # every scene at this time of day (None: the preset's shares). A relit twin of a split: the
+    # same scenes, towns, traffic, weather and rig, so day and night compare scene by scene.
+    time_of_day: str | None = None
 
     def check(self) -> Preset:
         preset = get_preset(self.preset)
+        if self.time_of_day not in (None, *TIMES):
+            raise SelfdError(f"unknown time_of_day {self.time_of_day!r}; known: {', '.join(TIMES)}")
         if self.split not in SPLITS:
             raise SelfdError(f"unknown split {self.split!r} for preset {self.preset}; known: {SPLITS}")
         if self.samples < 1:
@@ -141,6 +146,7 @@ def draw_look(spec: SplitSpec, scene: int) -> SceneLook:
     seconds = draw(rng, preset.scene_seconds)  # drawn even when set: the later draws stay the same
     seconds = seconds if spec.scene_seconds is None else float(spec.scene_seconds)
     time, weather = scene_conditions(spec, scene)
+    time = spec.time_of_day or time  # the draws below do not depend on it
     app = random_appearance(rng, {time: 1.0}, {weather: 1.0}, get_palette(preset.city, rng))
     camera = preset.rig.sample(rng, *spec.image_size)
     index = town_index(spec, scene)
