@@ -23,7 +23,7 @@ cell: supervised
 rows: {base: [], better: [model=cil]}
 columns: [{target: waymo, subset: all}]
 metrics: [ade]
-report: {label: Table 99, order: 9}
+report: {label: Table 99, order: 9, note: "A toy column means nothing."}
 """
 TOY_HOURS = """name: toy_hours
 title: Toy Hours
@@ -133,6 +133,7 @@ def test_a_new_table_is_one_yaml_file_plus_its_claims(toy_tables, monkeypatch):
     assert {"toy.md", "toy.tex", "toy_hours.md", "toy_hours.png", "bare.md", "index.md"} <= written
     md = (out / "toy.md").read_text()
     assert md.startswith("# Table 99: Toy Table\n") and "`python -m selfd.sweep +table=toy`" in md
+    assert "> **Note.** A toy column means nothing." in md  # the table's own note
     assert "| base " in md and "2.05 ± 0.05 (–)" in md and "**1.05 ± 0.05** (–)" in md
     assert md.index("| base ") < md.index("| better ")  # the file's row order
     assert r"\caption{Toy Table. Ours: mean $\pm$ std over seeds" in (out / "toy.tex").read_text()

@@ -18,8 +18,17 @@ columns:
   - {target: argoverse, subset: night}
   - {target: waymo, subset: rain}
   - {target: waymo, subset: night}
+  # the night gate's twins (embedded world): every val scene relit at day, then at night
+  - {target: nuscenes_singapore_day, subset: all, metrics: [ade]}
+  - {target: nuscenes_singapore_night, subset: all, metrics: [ade]}
+  - {target: waymo_day, subset: all, metrics: [ade]}
+  - {target: waymo_night, subset: all, metrics: [ade]}
 metrics: [ade, fde]
 report:
   label: Table 3
   order: 3
   paper: harsh
+  note: >-
+    The relit columns (embedded world only) are the night gate's measurement: every val scene of
+    nS-Singapore and Waymo rendered once at day and once at night, the same drives, weather and rig,
+    so their difference is the light's alone (a target's own night and day subsets are different scenes).

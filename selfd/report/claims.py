@@ -29,6 +29,7 @@ TARGETS = ("nuscenes_singapore", "argoverse", "waymo")  # the paper's targets fo
 SOURCE, BLIND = "nuscenes_boston", "blind"
 GATE_FACTOR = 0.8       # issue 11: the planner must beat the blind control by 20 %
 NO_GAIN_MARGIN = 0.05   # ours (the paper gives none): a relative gain below 5 % is "no benefit"
+RELIT = ("day", "night")  # a target's relit twins, <target>_<light> (conf/data/synthetic.yaml)
 SR_MARGIN = 5.0   # ours (the paper gives none): SR points a row may lose and still be "at least as good"
 
 
@@ -183,15 +184,20 @@ def image_gate(row: str, source: str = SOURCE, factor: float = GATE_FACTOR) -> C
     return check
 
 
+def relit(target: str, light: str) -> str:
+    """The dataset name of a target's relit twin (all its val scenes at `light`)."""
+    return f"{target}_{light}"
+
+
 def night_harder(row: str, targets: tuple[str, ...], metric: str = "ade") -> Callable[[TableData], Verdict]:
     """Row's day error is below its night error on each target. Where the target has relit twins
     (<target>_day, <target>_night: its val scenes all at day, all at night) they are compared
     scene by scene, so only the light differs; else its day and night subsets, whose disjoint
     scenes also differ in how they drive (unpaired, and confounded by it)."""
     def one(data, t):
-        twins = {f"{t}_day", f"{t}_night"}
-        if twins <= set(_targets(data, (row,), metric, "all")):
-            return _gain_verdict(data, (row, f"{t}_day"), (row, f"{t}_night"), "all", metric, paired=True)
+        day, night = (relit(t, light) for light in RELIT)
+        if {day, night} <= set(_targets(data, (row,), metric, "all")):
+            return _gain_verdict(data, (row, day), (row, night), "all", metric, paired=True)
         return _gain_verdict(data, (row, t), (row, t), "day", metric, subset_b="night")
 
     def check(data):
@@ -252,8 +258,8 @@ def resolution(table: str, data: TableData) -> str | None:
         return None
     rows, base, subset, metric, unit = set(data.stats["row"]), entry.baseline, entry.subset, entry.metric, entry.unit
     base = base(rows) if callable(base) and rows else base
-    parts = []
-    for t in _targets(data, (base,), metric, subset) if base in rows else []:
+    parts, twins = [], {relit(t, light) for t in set(data.stats["target"]) for light in RELIT}
+    for t in [t for t in _targets(data, (base,), metric, subset) if t not in twins] if base in rows else []:
         found = [c for r in sorted(rows - {base}, key=str) if (c := compare(data, (base, t), (r, t), subset, metric))]
         halves = [(c.interval.hi - c.interval.lo) / 2 for c in found if not math.isnan(c.interval.lo)]
         where = column_label((t, subset, metric))

@@ -21,7 +21,8 @@ the report reads:
     or `artifact` (the file the latest run of `row` logged); embedded in the table's page and
     linked from index.md as `link`;
   - `episodes`: link the closed-loop episodes the runs recorded (selfd/report/episodes.py);
-  - `setting_skip`: params the setting note leaves out (default: the closed-loop knobs).
+  - `setting_skip`: params the setting note leaves out (default: the closed-loop knobs);
+  - `note`: a note of the table's own shown above it (what an unusual column means).
 
 The sweep composes the same file as the `table` group (the `report` block rides along under
 `table`, which is never part of a cell's key, params or stage configs).
@@ -67,6 +68,7 @@ class TableSpec:
     figure: Figure | None = None
     episodes: bool = False    # closed-loop recorded episodes linked below the table
     setting_skip: tuple[str, ...] = CLOSED_LOOP_KNOBS
+    note: str = ""            # the table's own note, shown with the setting notes
     report_keys: tuple[str, ...] | None = field(default=None, compare=False)  # those the file gives (None: no block)
     path: str = field(default="", compare=False)
 
@@ -79,7 +81,7 @@ class TableSpec:
 # report: key -> TableSpec field
 REPORT_KEYS = {"label": "label", "order": "order", "paper": "paper_key", "target": "target",
                "row_field": "row_field", "counts": "counts", "figure": "figure", "episodes": "episodes",
-               "setting_skip": "setting_skip"}
+               "setting_skip": "setting_skip", "note": "note"}
 
 
 def load_table_conf(name: str, table_dir: str | Path = TABLE_DIR) -> dict:
@@ -139,7 +141,7 @@ def _report_fields(report, where: str) -> dict:
     if unknown := sorted(set(report) - set(REPORT_KEYS)):
         raise SelfdError(f"{where}: report: unknown key {unknown[0]!r}; known: {', '.join(REPORT_KEYS)}")
     out = {REPORT_KEYS[k]: v for k, v in report.items() if v is not None}
-    for key in ("label", "paper_key", "target"):
+    for key in ("label", "paper_key", "target", "note"):
         if key in out:
             out[key] = str(out[key])
     if "order" in out and (isinstance(out["order"], bool) or not isinstance(out["order"], (int, float))):

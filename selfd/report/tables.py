@@ -56,7 +56,7 @@ def _group_section(spec: TableSpec, paper: dict, runs: pd.DataFrame, profile: st
     cells, flags, rows, columns = _axes(spec, paper, stats)
     grid = build_grid(spec, stats, cells, _with_variants(rows, runs), columns)
     header = header_line(profile, data, runs)
-    notes = setting_notes(profile, data, runs, spec.setting_skip)
+    notes = setting_notes(profile, data, runs, spec.setting_skip) + ([spec.note] if spec.note else [])
     md = [f"## profile {profile} · data {data}", "", f"**{header}**", ""]
     for note in notes + variants:
         md += [f"> **Note.** {note}", ""]
