@@ -27,7 +27,9 @@ KEY_CHARS = 20  # hex digits of the sha256 kept in directory names (80 bits)
 
 @dataclass(frozen=True)
 class StageContext:
-    """How stages run here; never part of a key (it does not change what they compute)."""
+    """How stages run here; never part of a key (it does not change what a stage computes, only
+    its floating-point order: a training's bits are the same at the same device and threads, and
+    another thread count gives another, equally valid draw; the manifest records the runtime)."""
 
     device: str = "auto"
     prepare_workers: int = 2  # processes rendering a world split
