@@ -1,11 +1,14 @@
 """Wall time of one seed of a table, from the stage log of the sweep that computed it.
 
     python -m benchmarks.table_times +table=pseudo_labeling seed=1 [cache_dir=...] [other overrides]
+    python -m benchmarks.table_times tables=architecture,pseudo_labeling,harsh seeds=5   # the union
 
 A table at the laptop profile takes tens of minutes, too long for `make bench`; the sweep's
 stage log records each stage's wall seconds as it computed it, so this sums them over the
 distinct stages of one seed's cells: what a cold sweep of that seed (local executor, one stage
-at a time) spends computing, without the sweep's own few seconds. Stages computed while other
+at a time) spends computing, without the sweep's own few seconds. `tables=a,b,...` sums the
+distinct stages of several tables (and `seeds=N` of several seeds), each stage once, as one
+sweep of them all would compute them. Stages computed while other
 work shared the CPU read slower; the log's `pid` and `time` tell when that was.
 """
 from __future__ import annotations
@@ -23,9 +26,12 @@ from selfd.sweep.config import Composer
 def stage_seconds(overrides: list[str]) -> tuple[dict[str, float], list[str], dict]:
     """(seconds per stage name, labels of stages never computed, the composed top config)."""
     compose = Composer()
-    top = compose(overrides)
-    cells = expand(overrides + ["seeds=1"], compose)
-    nodes = {n.ref: n for c in cells for n in c.plan.nodes.values()}
+    tables = next((o.split("=", 1)[1].split(",") for o in overrides if o.startswith("tables=")), None)
+    rest = [o for o in overrides if not o.startswith("tables=")]
+    rest += [] if any(o.startswith("seeds=") for o in rest) else ["seeds=1"]
+    runs = [[f"+table={t}"] + rest for t in tables] if tables else [rest]
+    top = compose(runs[0])
+    nodes = {n.ref: n for r in runs for c in expand(r, compose) for n in c.plan.nodes.values()}
     walls = {f"{e['stage']}/{e['key']}": e["wall_s"] for e in Cache(top["cache_dir"]).events()
              if e["event"] == "computed"}
     per_stage, missing = defaultdict(float), []

@@ -122,3 +122,17 @@ def test_pretraining_epochs_are_sized_by_frames_not_labels(smoke_sweeps):
     frames = json.loads((cache.path(cell.plan.nodes["label.1"].ref) / "metrics.json").read_text())["all"]["frames"]
     profile = cell.config["profile"]
     assert history["steps"] == -(-profile["epochs"] * frames // profile["batch_size"])
+
+
+def test_table_times_counts_a_stage_shared_by_tables_once(smoke_sweeps):
+    from benchmarks.table_times import stage_seconds
+    _, root = smoke_sweeps
+    where = [*SMOKE, f"cache_dir={root / 'cache'}"]
+    alone = [stage_seconds([f"+table={t}", *where]) for t in ("pseudo_labeling", "harsh")]
+    both, missing, _ = stage_seconds(["tables=pseudo_labeling,harsh", *where])
+    assert not missing and not any(m for _, m, _ in alone)
+    # Table 3's cells are Table 2's stages but for the relit twins: the union adds only those
+    twins = {"prepare", "evaluate"}
+    assert sum(both.values()) < sum(sum(s.values()) for s, _, _ in alone)
+    for stage in set(both) - twins:
+        assert both[stage] == pytest.approx(alone[0][0][stage])
