@@ -31,22 +31,24 @@ from selfd.models import PlannerConfig, build_planner
 from selfd.train.loop import Hook, TrainConfig, train
 from selfd.train.losses import LossConfig, planner_loss
 
-SIZE, BATCH, STEPS, ROUNDS = (128, 72), 32, 3, 3  # the laptop profile's model input
-LAPTOP_STEPS = 650 // BATCH  # steps per epoch of the laptop profile (650 samples)
+# issue 12's reference model: resnet18 at 128x72 (the laptop profile's before it moved to resnet18_w16)
+SIZE, BATCH, STEPS, ROUNDS = (128, 72), 32, 3, 3
+LAPTOP_STEPS = 650 // BATCH  # steps per epoch of that profile (650 samples)
+LAPTOP = dict(backbone="resnet18_w16", image_size=(96, 54))  # today's laptop profile's planner
 VARIANTS = {"eager (today)": dict(fused=False, channels_last=False),
             "fused Adam": dict(fused=True, channels_last=False),
             "fused Adam + channels_last": dict(fused=True, channels_last=True)}
 
 
-def model(channels_last: bool = False) -> torch.nn.Module:
+def model(channels_last: bool = False, backbone: str = "resnet18", image_size=SIZE) -> torch.nn.Module:
     torch.manual_seed(0)
-    net = build_planner(PlannerConfig(kind="bev_multi", backbone="resnet18", image_size=SIZE))
+    net = build_planner(PlannerConfig(kind="bev_multi", backbone=backbone, image_size=image_size))
     return net.to(memory_format=torch.channels_last) if channels_last else net
 
 
-def raw_steps(batch: dict, fused: bool, channels_last: bool):
+def raw_steps(batch: dict, fused: bool, channels_last: bool, **planner):
     """A call of STEPS forward + loss + backward + Adam steps on one batch already in memory."""
-    net = model(channels_last)
+    net = model(channels_last, **planner)
     opt = torch.optim.Adam(net.parameters(), 1e-3, fused=fused)
     image = batch["image"].contiguous(memory_format=torch.channels_last) if channels_last else batch["image"]
 
@@ -91,9 +93,14 @@ def trainer_steps(dataset, out_dir: str, channels_last: bool, ends: list[float])
     return run
 
 
-def _dataset(tmp: str) -> SampleDataset:
-    prepare(PrepareArgs(source="nuscenes_boston", out=f"{tmp}/store", samples=BATCH * STEPS, size=SIZE))
-    return SampleDataset(Store(f"{tmp}/store"))
+def _dataset(tmp: str, size=SIZE) -> SampleDataset:
+    out = f"{tmp}/store{size[0]}"
+    prepare(PrepareArgs(source="nuscenes_boston", out=out, samples=BATCH * STEPS, size=size))
+    return SampleDataset(Store(out))
+
+
+def _batch(dataset: SampleDataset) -> dict:
+    return {k: torch.stack([dataset[i][k] for i in range(BATCH)]) for k in dataset[0]}
 
 
 def run() -> list[Result]:
@@ -101,12 +108,16 @@ def run() -> list[Result]:
     tmp = tempfile.mkdtemp()
     try:
         dataset = _dataset(tmp)
-        batch = {k: torch.stack([dataset[i][k] for i in range(BATCH)]) for k in dataset[0]}
+        batch, small = _batch(dataset), _batch(_dataset(tmp, LAPTOP["image_size"]))
         backbone, heads = training_flops(model(), batch)
+        laptop_flops = sum(training_flops(model(**LAPTOP), small))
         fns = {name: raw_steps(batch, **v) for name, v in VARIANTS.items()}
+        fns["laptop"] = raw_steps(small, fused=True, channels_last=False, **LAPTOP)
+        fns["laptop cl"] = raw_steps(small, fused=True, channels_last=True, **LAPTOP)
         fns["gemm"] = gemm_seconds()
         step = interleaved(fns, ROUNDS)
         gemm = gemm_gflops(step.pop("gemm"))
+        laptop = [STEPS * BATCH / step.pop(k) for k in ("laptop", "laptop cl")]
         best = min(step, key=step.get)
         ends: list[float] = []
         fns = {"raw": raw_steps(batch, **VARIANTS[best]),
@@ -116,7 +127,20 @@ def run() -> list[Result]:
         convs = conv_profile(raw_steps(batch, **VARIANTS[best]))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    return _results(step, best, pair, gemm, backbone, heads) + _conv_results(*convs, best)
+    return (_results(step, best, pair, gemm, backbone, heads) + _laptop_result(laptop, laptop_flops, gemm)
+            + _conv_results(*convs, best))
+
+
+def _laptop_result(rates: list[float], flops: float, gemm: float) -> list[Result]:
+    """The planner the science trains: narrow convolutions and the heads' transposed ones are
+    far from GEMM-bound, which is what a laptop table's training time is made of; channels_last
+    (runtime.channels_last, on by default) is measured beside it."""
+    note = (f"{flops / 1e9:.3f} GFLOP/sample; bev_multi {LAPTOP['backbone']} {LAPTOP['image_size'][0]}x"
+            f"{LAPTOP['image_size'][1]}, batch {BATCH}, {torch.get_num_threads()} threads")
+    rows = [Result(f"laptop-profile planner, fused Adam{cl}: share of GEMM peak", 100 * r * flops / 1e9 / gemm, "%",
+                   "", f"{r:.1f} samples/s = {r * flops / 1e9:.1f} GFLOP/s, {note}")
+            for cl, r in zip(("", " + channels_last"), rates)]
+    return rows + [Result("laptop-profile planner, channels_last / not", rates[1] / rates[0], "x", "", note)]
 
 
 def conv_profile(call) -> tuple[float, float, float]:

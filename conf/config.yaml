@@ -43,7 +43,7 @@ runtime:                     # how stages run; never part of a cache key or a ce
   prepare_workers: 2         # processes that render a world split
   num_workers: 0             # DataLoader workers of training
   eval_batch_size: 64
-  channels_last: false
+  channels_last: true        # NHWC training: +12-16 % samples/s for the laptop planner on CPU (bench_train)
   threads: null              # torch threads per stage process (null: torch's default)
 
 hydra:
