@@ -157,6 +157,27 @@ def test_recovery_labels_are_the_clean_plan_from_the_perturbed_state(town1):
         again.step()
 
 
+def test_centre_labels_are_the_route_centre_line(town1):
+    """labels="centre": the route's centre line at the distances the ego reaches (ExpertPolicy's
+    plan); without noise they differ from the driven positions by the expert's tracking error
+    only, and from a perturbed state they lead back onto the centre line."""
+    prof, steps = DriverProfile(cruise=8.0), list(range(20, 60, 5))
+    kw = dict(label_steps=steps)
+    quiet = RecoveryNoise(gap_s=(1e3, 1e3), labels="centre")
+    ep, plans = simulate_recovery(town1, prof, 9.0, 15, np.random.default_rng(5), np.random.default_rng(6),
+                                  noise=quiet, **kw)
+    gaps = [np.abs(plans[k] - waypoints(ep, k)).max() for k in steps]
+    assert max(gaps) < 0.8 and max(gaps) > 0  # the expert's own lateral error, < 0.8 m
+    noisy, centre = (simulate_recovery(town1, prof, 9.0, 15, np.random.default_rng(5), np.random.default_rng(6),
+                                       noise=RecoveryNoise(labels=labels), **kw)[1] for labels in ("driven", "centre"))
+    # from a perturbed state the centre labels lead back to the line at once: they differ from
+    # the driven rollouts (which return over a second or two) by up to the offset
+    gaps = [np.abs(noisy[k] - centre[k]).max() for k in steps]
+    assert min(gaps) > 0.1 and max(gaps) < 1.0
+    with pytest.raises(SelfdError, match="labels"):
+        RecoveryNoise(labels="middle")
+
+
 def test_suite_samples_recovery_share():
     assert [recovery_scene(s, 0.5) for s in range(6)] == [True, False, True, False, True, True]
     assert sum(recovery_scene(s, 0.3) for s in range(100)) in (29, 30, 31)

@@ -26,21 +26,36 @@ from selfd.world.town import Town
 from selfd.world.traffic import MAX_STEER, DriverProfile, Episode, TrafficWorld
 
 
+LABELS = ("driven", "centre")
+
+
+def centre_point(world: TrafficWorld) -> np.ndarray:
+    """The ego's route centre line at its current distance along the route, (2,)."""
+    d = world.drivers[0]
+    return d.path.xy[d.path.index(d.s)].copy()
+
+
 @dataclass(frozen=True)
 class RecoveryNoise:
     """Triangular impulses on the ego's expert controls: one every gap_s (uniform) seconds,
     lasting duration_s, peaking at a uniform |offset| with a random sign; a throttle_share of
-    them perturb the acceleration (m/s^2), the others the steering (rad)."""
+    them perturb the acceleration (m/s^2), the others the steering (rad). `labels`: "driven"
+    (the positions the expert's ego reaches, as the clean scenes' labels) or "centre" (the
+    route's centre line at the distances it reaches: ExpertPolicy's plan, which the closed-loop
+    controller tracks to 100 % SR on Town 2 where the driven positions reach 60 %)."""
     gap_s: tuple[float, float] = (1.0, 4.0)
     duration_s: tuple[float, float] = (0.5, 1.5)
     steer: tuple[float, float] = (0.05, 0.25)
     accel: tuple[float, float] = (1.5, 4.0)
     throttle_share: float = 0.3
+    labels: str = "driven"
 
     def __post_init__(self):
         pairs = (self.gap_s, self.duration_s, self.steer, self.accel)
         if any(len(p) != 2 or not 0 < p[0] <= p[1] for p in pairs) or not 0 <= self.throttle_share <= 1:
             raise SelfdError(f"RecoveryNoise: ranges must be 0 < lo <= hi and throttle_share in [0, 1]; got {self}")
+        if self.labels not in LABELS:
+            raise SelfdError(f"RecoveryNoise: labels must be one of {LABELS}, got {self.labels!r}")
 
     def schedule(self, rng: np.random.Generator, steps: int, dt: float) -> np.ndarray:
         """(steps, 2) offsets (steer, accel) added to the expert's controls at each step."""
@@ -90,13 +105,14 @@ def near_copy(world: TrafficWorld, radius: float = NEAR) -> TrafficWorld:
     return ghost
 
 
-def clean_plan(world: TrafficWorld, radius: float = NEAR) -> np.ndarray:
-    """(K, 2) ego-frame positions the ego reaches every DT in a noise-free copy of the world."""
+def clean_plan(world: TrafficWorld, radius: float = NEAR, centre: bool = False) -> np.ndarray:
+    """(K, 2) ego-frame positions the ego reaches every DT in a noise-free copy of the world;
+    centre: the route's centre line at the distances it reaches instead (ExpertPolicy's plan)."""
     ghost, stride, future = near_copy(world, radius), int(round(DT / world.dt)), []
     for n in range(1, K * stride + 1):
         ghost.step()
         if n % stride == 0:
-            future.append(ghost.state[0, :2].copy())
+            future.append(centre_point(ghost) if centre else ghost.state[0, :2].copy())
     return to_ego_frame(np.array(future), tuple(world.state[0, :3])).astype(np.float32)
 
 
@@ -106,7 +122,8 @@ def simulate_recovery(town: Town, profile: DriverProfile, duration_s: float, n_t
                       label_steps=()) -> tuple[Episode, dict[int, np.ndarray]]:
     """traffic.simulate with the ego's controls perturbed by `noise` (drawn from noise_rng);
     also the clean plan (K, 2) at each of label_steps: a rollout of a noise-free copy, or,
-    where no noise acts during the plan's horizon, the ego's own future (the same path)."""
+    where no noise acts during the plan's horizon, the ego's own future (the same path); with
+    noise.labels == "centre", the route's centre line at the distances either reaches."""
     world = PerturbedWorld(town, profile, rng, dt)
     world.reset(n_traffic)
     if start_at_rest:
@@ -114,14 +131,23 @@ def simulate_recovery(town: Town, profile: DriverProfile, duration_s: float, n_t
     steps, horizon = int(round(duration_s / dt)), K * int(round(DT / dt))
     offsets = noise.schedule(noise_rng, steps, dt)
     noisy = {k for k in label_steps if offsets[k:k + horizon].any()}
-    n = len(world.drivers) - 1
+    n, centre = len(world.drivers) - 1, noise.labels == "centre"
     ego, command, others = np.empty((steps, 4)), np.empty(steps, np.int8), np.empty((steps, n, 5), np.float32)
+    on_route = np.empty((steps, 2))
     plans = {}
     for k in range(steps):
         ego[k], command[k], others[k] = world.state[0], world.command, world.others
+        on_route[k] = centre_point(world)
         if k in noisy:
-            plans[k] = clean_plan(world)
+            plans[k] = clean_plan(world, centre=centre)
         world.offset = tuple(offsets[k])
         world.step()
     ep = Episode(dt * np.arange(steps), ego, command, others, world.height[1:], world.color[1:])
-    return ep, {k: plans[k] if k in plans else waypoints(ep, k) for k in label_steps}
+    stride = int(round(DT / dt))
+
+    def own(k: int) -> np.ndarray:
+        if not centre:
+            return waypoints(ep, k)
+        return to_ego_frame(on_route[k + stride * np.arange(1, K + 1)], tuple(ep.ego[k, :3])).astype(np.float32)
+
+    return ep, {k: plans[k] if k in plans else own(k) for k in label_steps}
