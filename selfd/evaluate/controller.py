@@ -6,7 +6,10 @@ waypoints; LBC picks a waypoint index per command), nearer for turns, where the 
 quickly: 0.5 s vs 0.75 s for forward, tuned on the expert's plans with and without noise.
 The aim point is first moved onto a circle fitted through the ego origin and the waypoints
 (which smooths a noisy plan); the steering angle whose bicycle-model arc reaches it is the
-steering PID's input (kp = 1 alone tracks the arc exactly). A target speed below
+steering PID's input (kp = 1 alone tracks the arc exactly; the default kp = 1.4 steers 40 %
+harder, since a learned plan under-bends turns: issue 13, a Town 1 planner on Town 2 day_clear
+routes 0-9 went from 0 to 5/10 and 2/10 successes (two checkpoints), while the expert's
+centre-line plan stays at 10/10). A target speed below
 `brake_speed` brakes and centres the wheel, as LBC's agent does. Waypoints are in the ego
 frame: x forward, y left, metres.
 """
@@ -39,7 +42,7 @@ class ControllerConfig:
     waypoint_dt: float = DT  # seconds between predicted waypoints
     control_dt: float = 0.1  # seconds between controller steps (the simulator's step)
     speed_pid: PIDGains = field(default_factory=lambda: PIDGains(1.2, 0.3, 0.0))  # m/s error -> m/s^2
-    steer_pid: PIDGains = field(default_factory=lambda: PIDGains(1.0, 0.0, 0.02))  # rad -> rad
+    steer_pid: PIDGains = field(default_factory=lambda: PIDGains(1.4, 0.0, 0.02))  # rad -> rad
     window: int = 20  # steps of error history the integral term sums (LBC's anti wind-up)
     aim: tuple[float, float, float] = (0.5, 0.75, 0.5)  # seconds ahead on the plan aimed at, LEFT/FORWARD/RIGHT
     brake_speed: float = 0.5  # m/s: a plan slower than this brakes
