@@ -56,7 +56,7 @@ def route_scenes(rows: list[dict]) -> dict:
             for subset, scenes in groups.items()}
 
 
-@stage("closed_loop", version="2", digest=outputs_digest(METRICS, EPISODES))  # 2: lockstep, records/, scenes
+@stage("closed_loop", version="3", digest=outputs_digest(METRICS, EPISODES))  # 2: lockstep, records/, scenes; 3: steering kp 1.4
 def closed_loop_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
     model = load_planner(inputs["checkpoint"])
     suite = dataclasses.replace(get_suite(config["suite"]), n_routes=config["routes"])  # its first n routes
