@@ -61,6 +61,8 @@ closed_loop:                 # Table 5 (selfd/sweep/closed_loop_cells.py); overr
   unlabelled: null           # towns whose unlabelled frames a SelfD row pseudo-labels (null: no SelfD)
   samples: ${profile.closed_loop.samples}    # per town and split: train | unlabelled | val
   recovery: ${profile.closed_loop.recovery}  # share of recovery scenes (expert noise injection) in train | unlabelled
+  labels: ${profile.closed_loop.labels}      # the recovery scenes' labels: driven | centre (the route's centre line)
+  points_loss: ${profile.closed_loop.points_loss}  # weight of the image-point loss (train.lambda_points); null: none
   routes: ${profile.closed_loop.routes}      # the test town's first n fixed routes ...
   weathers: ${profile.closed_loop.weathers}  # ... each in these weathers (null: all four)
   record: ${profile.closed_loop.record}      # the first n successes and n failures get an mp4 and a top-down PNG

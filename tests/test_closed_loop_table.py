@@ -50,7 +50,11 @@ def test_rows_share_one_teacher_and_train_on_town1_only():
         assert train["labelled"] and train["weathers"] is None  # suite_samples: the train weathers only
         assert cell.plan.metrics["town2"] == [nodes["evaluate.town2"], nodes["closed_loop.town2"]]
     cil = cells["cil_baseline"].plan.nodes["train"].config["planner"]
-    assert cil["camera"] == "nocrash_regular" and teacher.config["planner"]["camera"] is None
+    # the bev planners carry the suite's camera only for the image-point loss (issue 13)
+    assert cil["camera"] == teacher.config["planner"]["camera"] == "nocrash_regular"
+    assert teacher.config["loss"]["lambda_points"] == 20.0
+    assert cells["bev_planner"].plan.nodes["suite.town1.train"].config["labels"] == "centre"
+    assert "labels" not in cells["bev_planner"].plan.nodes["suite.town2.val"].config  # clean, driven
     assert planner_config(cil).camera == NOCRASH_REGULAR.camera(48, 32)
 
 

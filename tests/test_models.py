@@ -92,6 +92,23 @@ def test_cil_loss_is_image_plane_with_its_own_fixed_camera():
         assert l1_is_zero or ade > 1.0
 
 
+def test_the_image_point_loss_grounds_a_bev_planners_points_in_its_camera():
+    """lambda_points adds CIL's image-plane L1 to a bev planner's BEV loss; it needs a camera."""
+    cam = Camera(W, H, pitch_deg=5)
+    net = planner(small("bev_multi", camera=cam))
+    t = DT * torch.arange(1, 6)
+    gt = torch.stack([8 + 4 * t, 0.5 * t], -1)[None]
+    batch = {"waypoints": gt, "command": torch.tensor([1]), "labelled": torch.tensor([True])}
+    on = net.camera.ground_to_pixel(gt)
+    for points, expected in ((on, 0.0), (on + 6.4, 6.4 / W)):
+        out = {"image_points": points[:, None].expand(1, 3, 5, 2), "quality_logit": torch.zeros(1), "waypoints": gt}
+        _, plain = planner_loss(net, out, batch, LossConfig())
+        _, stats = planner_loss(net, out, batch, LossConfig(lambda_points=20.0))
+        assert plain["plan_l1"] < 1e-6 and stats["plan_l1"].item() == pytest.approx(20.0 * expected, abs=1e-4)
+    with pytest.raises(SelfdError, match="camera"):
+        planner_loss(planner(small("bev_multi")), out, batch, LossConfig(lambda_points=1.0))
+
+
 def test_query_equals_separate_forward_calls():
     net = planner(small())
     image, _, _ = inputs(3)

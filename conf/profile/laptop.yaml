@@ -43,7 +43,9 @@ hours: [1.0, 3.0, 10.0]      # Fig. 7's x axis, 10x like the paper's 10 .. 100 h
 # to ~920 steps, ~24 s; the expert averages 6.8 m/s), and standing for 20 s ends an episode.
 closed_loop:
   samples: {train: 320, unlabelled: 320, val: 80}
-  recovery: 0.5              # share of train / unlabelled scenes with expert noise injection (CIL)
+  recovery: 1.0              # share of train / unlabelled scenes with expert noise injection (CIL)
+  labels: centre             # recovery labels: the route's centre line (issue 13: the driven plan reaches 60 % SR)
+  points_loss: 20.0          # image-plane L1 of the planner's points, x 20 (issue 13: without it 0 % SR)
   routes: 3
   weathers: [day_clear, dusk_rain]
   record: 1

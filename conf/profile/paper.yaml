@@ -20,6 +20,8 @@ closed_loop:                 # Table 5: NoCrash's 25 routes x 4 weathers, its ti
   # source (nS-Boston, 13K), the unlabelled data the same per town, val a quarter of it.
   samples: {train: 13000, unlabelled: 13000, val: 3250}
   recovery: 0.5              # share of train / unlabelled scenes with expert noise injection (CIL)
+  labels: centre             # recovery labels: the route's centre line (issue 13: the driven plan reaches 60 % SR)
+  points_loss: 20.0          # image-plane L1 of the planner's points, x 20 (issue 13: without it 0 % SR)
   routes: 25
   weathers: null             # all four
   record: 2                  # the first n successes and n failures: mp4 + top-down PNG

@@ -18,6 +18,8 @@ hours: [0.5, 1.0, 1.5]       # Fig. 7's x axis
 closed_loop:                 # Table 5: one route (252 m), one weather, cut to 50 steps (5 s) at most
   samples: {train: 16, unlabelled: 16, val: 8}   # per town
   recovery: 0.5              # share of train / unlabelled scenes with expert noise injection (CIL)
+  labels: centre             # recovery labels: the route's centre line (issue 13: the driven plan reaches 60 % SR)
+  points_loss: 20.0          # image-plane L1 of the planner's points, x 20 (issue 13: without it 0 % SR)
   routes: 1
   weathers: [day_clear]
   record: 1                  # the first n successes and n failures: mp4 + top-down PNG

@@ -9,6 +9,7 @@ lr_schedule: ${profile.lr_schedule}
 weight_decay: 0.0
 lambda_quality: 0.1          # L = L1 + lambda * BCE(quality)
 quality_tau: 1.0             # metres: the quality target is 1[ADE < tau]
+lambda_points: 0.0           # ours: + lambda x image-plane L1 of the bev heads' points (frames of one known camera; Table 5)
 checkpoint_every_steps: ${profile.checkpoint_every_steps}  # last.pt also after every epoch
 max_steps: null
 grad_clip: null

@@ -27,7 +27,8 @@ PLAN_UNIT = 10.0  # metres; learned heads work in this unit so their activations
 class PlannerConfig:
     """kind: one of KINDS. image_size: (W, H) of the input images. pretrained: path to an
     ImageNet state_dict of the backbone (never downloaded). camera: the fixed projection of
-    `cil` (ignored otherwise). The speed input is speed / speed_scale (m/s)."""
+    `cil`; for bev_* the frames' camera that the image-point loss projects labels with
+    (selfd.train.losses lambda_points), never used to predict. The speed input is speed / speed_scale (m/s)."""
 
     kind: str = "bev_multi"
     backbone: str = "resnet34"
@@ -70,9 +71,9 @@ class Planner(nn.Module):
         self.backbone = Backbone(cfg.backbone, cfg.image_size, cfg.pretrained)
         channels = self.backbone.out_channels
         self.decoder = ImagePlaneDecoder(channels, self.branches, cfg.k, cfg.image_size)
-        if cfg.kind == "cil":
+        if cfg.camera is not None:  # cil's projection; a bev_* planner's only for the image-point loss
             self.camera = GroundCamera(cfg.camera)
-        else:
+        if cfg.kind != "cil":
             groups = self.branches if cfg.kind == "bev_multi" else 1
             self.projection = BranchMLP(groups, 2 * cfg.k + 1, cfg.hidden, 2 * cfg.k, cfg.dropout)
         self.quality = BranchMLP(self.branches, channels + 1 + 2 * cfg.k, cfg.hidden, 1, cfg.dropout)

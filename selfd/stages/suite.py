@@ -18,6 +18,7 @@ from selfd.errors import SelfdError
 from selfd.evaluate.suites import get_suite, suite_samples
 from selfd.stages.prepare import STORE, store_digest
 from selfd.stages.registry import StageContext, stage
+from selfd.world.recovery import RecoveryNoise
 
 
 @stage("suite_prepare", version="2", digest=store_digest)  # 2: every other scene starts at rest
@@ -30,7 +31,8 @@ def suite_prepare_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: S
                      encoding=config["encoding"]) as writer:
         for town in config["towns"]:
             samples = suite_samples(suite, town, n, size, config["labelled"], config["split"], weathers,
-                                    config["seed"], recovery=config.get("recovery", 0.0))
+                                    config["seed"], recovery=config.get("recovery", 0.0),
+                                    noise=RecoveryNoise(labels=config.get("labels", "driven")))
             for sample in tqdm(samples, total=n, desc=f"render {suite.name}/{town}/{config['split']}",
                                unit="sample", disable=None):
                 writer.add(sample)

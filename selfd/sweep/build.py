@@ -15,6 +15,7 @@ from selfd.stages import Node
 _NOT_PREPARE = ("camera", "train", "val")
 # conf/train/*.yaml keys that belong to the loss, not to TrainConfig
 _LOSS_KEYS = ("lambda_quality", "quality_tau")
+_OPTIONAL_LOSS_KEYS = ("lambda_points",)  # in a stage config only when set: other keys stay as they were
 
 
 @dataclass
@@ -72,10 +73,11 @@ def train_node(cfg: dict, data: Node | dict[str, Node], label: str, init: Node |
                extra: dict | None = None) -> Node:
     """The train stage of cfg's model and recipe on `data` (a prepare node, or the stage's inputs
     by name, e.g. {"labels", "frames"}), starting from `init`'s weights; `extra` adds to its config."""
+    loss = {k: cfg["train"][k] for k in _LOSS_KEYS} | {k: v for k in _OPTIONAL_LOSS_KEYS if (v := cfg["train"].get(k))}
     model = dict(cfg["model"])
-    model["camera"] = dataset_entry(cfg, cfg["source"])["camera"] if model["kind"] == "cil" else None
-    recipe = {k: v for k, v in cfg["train"].items() if k not in _LOSS_KEYS} | {"seed": cfg["seed"]}
-    loss = {k: cfg["train"][k] for k in _LOSS_KEYS}
+    fixed = model["kind"] == "cil" or loss.get("lambda_points")  # a projection, or labels projected
+    model["camera"] = dataset_entry(cfg, cfg["source"])["camera"] if fixed else None
+    recipe = {k: v for k, v in cfg["train"].items() if k not in _LOSS_KEYS + _OPTIONAL_LOSS_KEYS} | {"seed": cfg["seed"]}
     data = {"data": data} if isinstance(data, Node) else data
     inputs = {k: n.ref for k, n in data.items()} | ({"init": init.ref} if init else {})
     config = {"planner": model, "train": recipe, "loss": loss} | (extra or {})

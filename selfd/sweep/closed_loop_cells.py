@@ -10,6 +10,10 @@ evaluated open loop (ADE / FDE on a labelled Town 2 split in all weathers) and c
 closed_loop.recovery is the share of recovery scenes (expert noise injection, labelled with
 its clean plan; selfd/world/recovery.py) in the labelled Town 1 split and in the unlabelled
 frames, which are collected the same way; the open-loop val split stays clean.
+closed_loop.labels "centre" labels the recovery scenes with the route's centre line instead of
+the driven positions, and closed_loop.points_loss trains the planners' image points against
+the labels projected by the suite's camera (selfd/train/losses.py lambda_points): issue 13's
+diagnosis, without which the learned planners reach 0 % SR.
 """
 from __future__ import annotations
 
@@ -32,6 +36,8 @@ def suite_node(cfg: dict, towns: list[str], split: str, labelled: bool, weathers
     if not 0.0 <= recovery <= 1.0:
         raise SelfdError(f"closed_loop.recovery must be a share of scenes in [0, 1], got {cl['recovery']}")
     config |= {"recovery": recovery} if recovery else {}  # clean data keeps its stage key
+    labels = cl.get("labels") or "driven"  # the recovery scenes' labels (selfd/world/recovery.py)
+    config |= {"labels": labels} if recovery and labels != "driven" else {}
     return Node("suite_prepare", config, label=f"render {cl['suite']} {'+'.join(towns)}/{split}")
 
 
@@ -40,7 +46,9 @@ def suite_train_cfg(cfg: dict) -> dict:
     suite's) the cil baseline projects with."""
     cl = cfg["closed_loop"]
     source = f"{cl['suite']}_{cl['train_town']}"
-    return cfg | {"source": source, "data": cfg["data"] | {"datasets": {source: {"camera": cl["suite"]}}}}
+    train = cfg["train"] | ({"lambda_points": cl["points_loss"]} if cl.get("points_loss") else {})
+    return cfg | {"source": source, "data": cfg["data"] | {"datasets": {source: {"camera": cl["suite"]}}},
+                  "train": train}
 
 
 def drive_node(cfg: dict, model: Node, weathers: list[str], name: str) -> Node:

@@ -12,6 +12,11 @@ to the ground truth is below quality_tau metres, target = 1[ADE(pred, GT) < tau]
 on the detached prediction, so the quality head learns to predict whether the planner is
 right without pulling the plan towards being easy to judge. L_quality = BCE with logits.
 Only rows with batch["labelled"] count; a batch with none gives a zero (but differentiable) loss.
+
+lambda_points (ours, off by default; issue 13): where the labelled frames' camera is fixed and
+known (the closed-loop suite's), the bev_* planners' image points also get CIL's image-plane L1,
+as LBC supervises its heatmaps. Without it those points are free latents, and the `forward`
+branch learned a near-constant lateral offset that drives off Town 2's curves.
 """
 from __future__ import annotations
 
@@ -20,11 +25,14 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from selfd.errors import SelfdError
+
 
 @dataclass
 class LossConfig:
     lambda_quality: float = 0.1
     quality_tau: float = 1.0  # metres
+    lambda_points: float = 0.0  # weight of the image-plane L1 of a bev_* planner's points (needs its camera)
 
 
 def quality_target(pred: torch.Tensor, target: torch.Tensor, tau: float) -> torch.Tensor:
@@ -37,6 +45,12 @@ def plan_l1(net, out: dict, waypoints: torch.Tensor, command: torch.Tensor) -> t
     """Per-row plan L1 (B,): BEV metres for bev_*, image plane / width for cil."""
     if net.cfg.kind != "cil":
         return (out["waypoints"] - waypoints).abs().mean((1, 2))
+    return image_plane_l1(net, out, waypoints, command)
+
+
+def image_plane_l1(net, out: dict, waypoints: torch.Tensor, command: torch.Tensor) -> torch.Tensor:
+    """Per-row L1 (B,) between the commanded image points and the ground truth projected by
+    the planner's camera, in pixels / image width."""
     rows = torch.arange(command.shape[0], device=command.device)
     points = out["image_points"][rows, command]
     target = net.camera.ground_to_pixel(waypoints)
@@ -50,7 +64,12 @@ def planner_loss(model, out: dict, batch: dict, cfg: LossConfig) -> tuple[torch.
     waypoints = batch["waypoints"].to(device)
     labelled = batch["labelled"].to(device)
     count = labelled.sum().clamp(min=1)
-    plan = plan_l1(net, out, waypoints, batch["command"].to(device))
+    command = batch["command"].to(device)
+    plan = plan_l1(net, out, waypoints, command)
+    if cfg.lambda_points and net.cfg.kind != "cil":
+        if not hasattr(net, "camera"):
+            raise SelfdError("loss lambda_points needs the planner's camera (planner.camera) to project the labels")
+        plan = plan + cfg.lambda_points * image_plane_l1(net, out, waypoints, command)
     target = quality_target(out["waypoints"], waypoints, cfg.quality_tau)
     bce = F.binary_cross_entropy_with_logits(out["quality_logit"], target, reduction="none")
     # where(), not a 0/1 weight: an unlabelled row's NaN must not leak into the sum
