@@ -24,6 +24,7 @@ from tqdm import tqdm
 from selfd.cli.base import run
 from selfd.core.io import atomic_write
 from selfd.errors import SelfdError
+from selfd.evaluate.controller import ControllerConfig
 from selfd.stages import METRICS
 from selfd.sweep.closed_loop_cells import drive_node, suite_node, suite_train_cfg
 from selfd.sweep.build import train_node
@@ -59,14 +60,18 @@ def measure(frames: int, epochs: int, recovery: float, routes: int, weathers: st
                                                                        ("drive", drive))}
     return {"frames": frames, "epochs": epochs, "recovery": recovery, "routes": routes, "weathers": cl["weathers"],
             "profile": cfg["profile"]["name"], "seed": cfg["seed"], "image_size": list(cfg["profile"]["image_size"]),
-            "backbone": cfg["profile"]["backbone"], "episode": cl["episode"],
+            "backbone": cfg["profile"]["backbone"], "episode": cl["episode"], "labels": cl["labels"],
+            "points_loss": cl["points_loss"], "steer_kp": ControllerConfig().steer_pid.kp,
             "metrics": metrics, "wall_s": wall, "load_average": [load, os.getloadavg()[0]],
             "cores": os.cpu_count()}
 
 
 def _key(p: dict) -> str:
+    """A point's settings; labels, point loss and steering gain as issue 13 changed them (a
+    point recorded before says nothing of them: driven labels, no point loss, kp 1.0)."""
     return (f"{p['profile']} {p['backbone']} {p['image_size'][0]}x{p['image_size'][1]} {p['frames']}x{p['epochs']}"
-            f"@{p['recovery']} routes{p['routes']} {'+'.join(p['weathers'])} seed{p['seed']}")
+            f"@{p['recovery']} routes{p['routes']} {'+'.join(p['weathers'])} seed{p['seed']} "
+            f"labels={p.get('labels', 'driven')} points_loss={p.get('points_loss')} kp={p.get('steer_kp', 1.0)}")
 
 
 def merge(path: Path, points: list[dict]) -> list[dict]:

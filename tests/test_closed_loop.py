@@ -317,3 +317,13 @@ def test_carla_missing_package_and_no_server(monkeypatch):
     monkeypatch.setitem(sys.modules, "carla", types.SimpleNamespace(Client=Client))
     with pytest.raises(SelfdError, match="no server answers at localhost:2000"):
         cb.CarlaBackend(cb.CarlaConfig(timeout_s=0.1))
+
+
+def test_closed_loop_curve_points_differ_by_labels_loss_and_gain():
+    """A point recorded before issue 13's changes (no labels, loss or gain) is its own point."""
+    from benchmarks.closed_loop_curve import _key, parse_points
+    assert parse_points("800x8@0.5,1600x12@1") == [(800, 8, 0.5), (1600, 12, 1.0)]
+    old = {"profile": "laptop", "backbone": "resnet18_w16", "image_size": [96, 54], "frames": 1600, "epochs": 12,
+           "recovery": 1.0, "routes": 10, "weathers": ["day_clear"], "seed": 0}
+    new = old | {"labels": "centre", "points_loss": 20.0, "steer_kp": 1.4}
+    assert _key(old).endswith("labels=driven points_loss=None kp=1.0") and _key(old) != _key(new)
