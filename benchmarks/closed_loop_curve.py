@@ -47,7 +47,7 @@ def parse_points(text: str) -> list[tuple[int, int, float]]:
 
 def measure(frames: int, epochs: int, recovery: float, routes: int, weathers: str, overrides: list[str]) -> dict:
     """Train the BEV planner at one point and drive it; its closed-loop metrics and costs."""
-    cfg = compose_config([f"profile.closed_loop.samples.train={frames}", f"profile.epochs={epochs}",
+    cfg = compose_config([f"profile.closed_loop.samples.train={frames}", f"profile.closed_loop.epochs={epochs}",
                           f"profile.closed_loop.recovery={recovery}", f"profile.closed_loop.routes={routes}",
                           f"profile.closed_loop.weathers={weathers}", "profile.closed_loop.record=0", *overrides])
     cl, load = cfg["closed_loop"], os.getloadavg()[0]

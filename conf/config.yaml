@@ -63,6 +63,7 @@ closed_loop:                 # Table 5 (selfd/sweep/closed_loop_cells.py); overr
   recovery: ${profile.closed_loop.recovery}  # share of recovery scenes (expert noise injection) in train | unlabelled
   labels: ${profile.closed_loop.labels}      # the recovery scenes' labels: driven | centre (the route's centre line)
   points_loss: ${profile.closed_loop.points_loss}  # weight of the image-point loss (train.lambda_points); null: none
+  epochs: ${oc.select:profile.closed_loop.epochs,null}  # Table 5's training epochs (null: the profile's)
   routes: ${profile.closed_loop.routes}      # the test town's first n fixed routes ...
   weathers: ${profile.closed_loop.weathers}  # ... each in these weathers (null: all four)
   record: ${profile.closed_loop.record}      # the first n successes and n failures get an mp4 and a top-down PNG

@@ -42,11 +42,14 @@ hours: [1.0, 3.0, 10.0]      # Fig. 7's x axis, 10x like the paper's 10 .. 100 h
 # (NoCrash: length / 2 m/s + 30 s, up to ~1950 steps, ~50 s) is cut to length / 4 m/s + 10 s (up
 # to ~920 steps, ~24 s; the expert averages 6.8 m/s), and standing for 20 s ends an episode.
 closed_loop:
-  samples: {train: 320, unlabelled: 320, val: 80}
+  # sized from benchmarks/closed_loop_curve (reports/closed_loop_curve.json, 10 Town 2 routes,
+  # day_clear): 800 x 12 -> 50 % SR, 1,600 x 8 -> 30 %, 1,600 x 12 -> 50 % (steps of 10 points)
+  samples: {train: 1600, unlabelled: 1600, val: 400}
+  epochs: 12
   recovery: 1.0              # share of train / unlabelled scenes with expert noise injection (CIL)
   labels: centre             # recovery labels: the route's centre line (issue 13: the driven plan reaches 60 % SR)
   points_loss: 20.0          # image-plane L1 of the planner's points, x 20 (issue 13: without it 0 % SR)
-  routes: 3
+  routes: 25
   weathers: [day_clear, dusk_rain]
   record: 1
   episode: {timeout_speed: 4.0, timeout_slack: 10.0, max_stopped_s: 20.0}

@@ -47,6 +47,7 @@ def suite_train_cfg(cfg: dict) -> dict:
     cl = cfg["closed_loop"]
     source = f"{cl['suite']}_{cl['train_town']}"
     train = cfg["train"] | ({"lambda_points": cl["points_loss"]} if cl.get("points_loss") else {})
+    train |= {"epochs": cl["epochs"]} if cl.get("epochs") else {}  # Table 5's own; null: the profile's
     return cfg | {"source": source, "data": cfg["data"] | {"datasets": {source: {"camera": cl["suite"]}}},
                   "train": train}
 
