@@ -34,11 +34,9 @@ web_seconds_per_hour: 340.0  # ... each rendered as 340 s of driving (10 h: ~136
 hours: [1.0, 3.0, 10.0]      # Fig. 7's x axis, 10x like the paper's 10 .. 100 h; 10 h is Table 2's
                              # (shared); 1 h and 3 h add 14 + 41 clips' pre-training
 # Table 5 (closed_loop: 4 rows = 6 trainings, the union's pre-training twice as long, 2 labellings,
-# 4 x routes x weathers episodes), sized for ~15 min: 320 labelled Town 1 samples x 8 epochs is
-# ~52 s per training at bench_train's 49.5 samples/s (~6 min in all). Town 2's routes are 252-330 m
-# (289 mean); the expert drives one in 365-489 steps (0.1 s); with the planner in the loop a step
-# costs 1/39 s (bench_closed_loop), so ~11 s per completed episode; 3 routes x 2 weathers (one
-# train, the unseen one) is 24 episodes: ~4.5 min, ~10 if every one times out. The timeout
+# 4 x routes x weathers episodes): 1,600 Town 1 frames x 12 epochs is ~35-75 s per training on 2
+# cores (closed_loop_curve); all 25 Town 2 routes in the train weather and the unseen one are 50
+# episodes a row, driven in lockstep batches (~2-3 s an episode in the curve's runs). The timeout
 # (NoCrash: length / 2 m/s + 30 s, up to ~1950 steps, ~50 s) is cut to length / 4 m/s + 10 s (up
 # to ~920 steps, ~24 s; the expert averages 6.8 m/s), and standing for 20 s ends an episode.
 closed_loop:
