@@ -128,7 +128,8 @@ def simulate_recovery(town: Town, profile: DriverProfile, duration_s: float, n_t
     world.reset(n_traffic)
     if start_at_rest:
         world.state[0, 3] = 0.0
-    steps, horizon = int(round(duration_s / dt)), K * int(round(DT / dt))
+    steps, stride = int(round(duration_s / dt)), int(round(DT / dt))
+    horizon = K * stride
     offsets = noise.schedule(noise_rng, steps, dt)
     noisy = {k for k in label_steps if offsets[k:k + horizon].any()}
     n, centre = len(world.drivers) - 1, noise.labels == "centre"
@@ -137,13 +138,13 @@ def simulate_recovery(town: Town, profile: DriverProfile, duration_s: float, n_t
     plans = {}
     for k in range(steps):
         ego[k], command[k], others[k] = world.state[0], world.command, world.others
-        on_route[k] = centre_point(world)
+        if centre:
+            on_route[k] = centre_point(world)
         if k in noisy:
             plans[k] = clean_plan(world, centre=centre)
         world.offset = tuple(offsets[k])
         world.step()
     ep = Episode(dt * np.arange(steps), ego, command, others, world.height[1:], world.color[1:])
-    stride = int(round(DT / dt))
 
     def own(k: int) -> np.ndarray:
         if not centre:
