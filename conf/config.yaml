@@ -15,6 +15,8 @@ seed: 0                      # training seed of a cell (the world's data seed is
 rows: null                   # a list of row names to run only those rows of the table(s)
 source: nuscenes_boston      # the dataset a cell trains on (a key of data.datasets)
 targets: [nuscenes_singapore]  # the datasets a cell is evaluated on (their val split)
+eval_image: real             # what an evaluation shows the planner: real | grey (every image mid-grey,
+                             # the same weights: the control of what its score owes to the image)
 
 selfd:                       # the SelfD recipe (selfd/sweep/recipes.py)
   unlabelled: web            # the dataset whose frames are pseudo-labelled (never a target)

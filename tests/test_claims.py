@@ -211,12 +211,12 @@ def _paper_data(table: str) -> TableData:
 
 
 def test_every_claim_holds_on_the_papers_numbers():
-    """The paper prints no blind row (gates), no source-val number (domain shift) and no
-    numbers for Fig. 7 (hours): those are not run; every other claim holds."""
+    """The paper prints no blind or grey row (gates, controls), no source-val number (domain
+    shift, a control) and no numbers for Fig. 7 (hours): those are not run; every other claim holds."""
     for table in dict.fromkeys(c.table for c in CLAIMS):
         claims = [c for c in CLAIMS if c.table == table]
         for claim, verdict in zip(claims, judge(claims, _paper_data(table))):
-            unprinted = claim.gate or table == "hours" or claim.text.startswith("The domain shift")
+            unprinted = claim.gate or claim.control or table == "hours"
             assert verdict.status == (NOT_RUN if unprinted else HOLDS), (claim.text, verdict)
 
 

@@ -10,8 +10,10 @@ overrides: [source=nuscenes_boston, 'targets=${data.harsh_targets}', labeler=wha
 rows:
   blind: [table.cell=blind]      # control: per-command regression on speed, no image
   bev_planner: [table.cell=supervised]
+  grey_bev_planner: [table.cell=supervised, eval_image=grey]  # control: the same weights, every image mid-grey
   pretrained: [selfd.evaluate=pretrained]
   finetuned: [selfd.evaluate=finetuned]
+  grey_finetuned: [selfd.evaluate=finetuned, eval_image=grey]  # control, as grey_bev_planner
 columns:
   - {target: nuscenes_singapore, subset: night}
   - {target: argoverse, subset: rain}
@@ -32,3 +34,5 @@ report:
     The relit columns (embedded world only) are the night gate's measurement: every val scene of
     nS-Singapore and Waymo rendered once at day and once at night, the same drives, weather and rig,
     so their difference is the light's alone (a target's own night and day subsets are different scenes).
+    The grey rows are the same weights shown every image as mid-grey: night can take away at most
+    what the image gives, the gap between a row and its grey row on the relit day.

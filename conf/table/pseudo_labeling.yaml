@@ -11,6 +11,7 @@ overrides: [source=nuscenes_boston, 'targets=[nuscenes_singapore,argoverse,waymo
 rows:
   blind: [table.cell=blind]                      # control: per-command regression on speed, no image
   bev_planner: [table.cell=supervised]           # the teacher itself (shared by every row)
+  grey_bev_planner: [table.cell=supervised, eval_image=grey]  # control: the same weights, every image mid-grey
   pretrained_vo: [labeler=vo, selfd.evaluate=pretrained]
   pretrained_no_whatif: [labeler=no_whatif, selfd.evaluate=pretrained]
   pretrained_whatif_prior: [labeler=whatif_prior, selfd.evaluate=pretrained]
@@ -20,6 +21,7 @@ rows:
   finetuned_no_whatif: [labeler=no_whatif]
   finetuned_whatif_prior: [labeler=whatif_prior]
   finetuned_whatif_uniform: [labeler=whatif_uniform]
+  grey_finetuned_whatif_uniform: [labeler=whatif_uniform, eval_image=grey]  # control, as grey_bev_planner
 columns:
   - {target: nuscenes_singapore, subset: all}
   - {target: argoverse, subset: all}

@@ -81,7 +81,8 @@ def command(argv: list[str]) -> dict | None:
             result = evaluate_entry(cfg, settings, folder, own["target"], own["split"]) / METRICS
         else:  # a checkpoint outside the cache: evaluated directly, nothing cached
             store = open_store(prepare_target(cfg, settings, own["target"], own["split"]))
-            result = write_json(evaluate_planner(load_planner(folder), store, cfg["subsets"], settings.ctx),
+            result = write_json(evaluate_planner(load_planner(folder), store, cfg["subsets"], settings.ctx,
+                                                 cfg.get("eval_image", "real")),
                                 Path(tmp) / METRICS)
         metrics = json.loads(result.read_text())
         if own["out"]:

@@ -9,7 +9,9 @@ numbers (exact, no interval) the comparison is of the points.
 Image gate: Tables 1 and 2 open with a precondition, that the planner's source-val ADE is at
 most GATE_FACTOR × the blind control's (speed and command, no image). Until it holds, the
 table's other verdicts are unresolved: a planner that does not use the image cannot show
-what web images add.
+what web images add. Controls (`control`) are our measurements, not the paper's claims: the
+domain shift, and image use (a row beats its grey twin, the same weights shown mid-grey
+images, on a target: what its score there owes to the image).
 """
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ HOLDS, FAILS, UNRESOLVED, NOT_RUN = "holds", "does not hold", "unresolved", "not
 STATUS = {1: HOLDS, -1: FAILS, 0: UNRESOLVED}
 TARGETS = ("nuscenes_singapore", "argoverse", "waymo")  # the paper's targets for an nS-Boston source
 SOURCE, BLIND = "nuscenes_boston", "blind"
+GREY = "grey_"  # a row's control twin: grey_<row>, its weights evaluated on mid-grey images
 GATE_FACTOR = 0.8       # issue 11: the planner must beat the blind control by 20 %
 NO_GAIN_MARGIN = 0.05   # ours (the paper gives none): a relative gain below 5 % is "no benefit"
 RELIT = ("day", "night")  # a target's relit twins, <target>_<light> (conf/data/synthetic.yaml)
@@ -46,6 +49,7 @@ class Claim:
     text: str
     check: Callable[[TableData], Verdict]
     gate: bool = False   # a precondition: the table's other verdicts stand only while it holds
+    control: bool = False  # ours, not the paper's: its numbers cannot decide it
 
 
 @dataclass(frozen=True)
@@ -184,6 +188,12 @@ def image_gate(row: str, source: str = SOURCE, factor: float = GATE_FACTOR) -> C
     return check
 
 
+def uses_image(row: str, targets: tuple[str, ...]) -> Callable[[TableData], Verdict]:
+    """Row's ADE with each target's images is below its grey twin's (the same weights, every
+    image mid-grey): the image, not only speed and command, lowers its error there."""
+    return better_on_every_target(row, GREY + row, targets=targets)
+
+
 def relit(target: str, light: str) -> str:
     """The dataset name of a target's relit twin (all its val scenes at `light`)."""
     return f"{target}_{light}"
@@ -312,7 +322,11 @@ def _pseudo_labeling(claim) -> list[Claim]:
         # Sec. 4.1: the nS-Boston -> nS-Singapore split "is challenging due to the significant domain
         # shift" (the paper prints no source-val numbers: a precondition of our runs).
         claim("The domain shift is real: the baseline's error on every target exceeds its "
-              "error on its own source's held-out split", domain_shift("bev_planner", SOURCE, TARGETS)),
+              "error on its own source's held-out split", domain_shift("bev_planner", SOURCE, TARGETS),
+              control=True),
+        # Ours: what the baseline's target scores owe to the image (Table 2's gains need a planner that sees).
+        claim(f"Image use: the baseline's {ADE} on every target is lower with the target's images than "
+              "with mid-grey images (the same weights)", uses_image("bev_planner", TARGETS), control=True),
         # Sec. 4.2: "pre-training over the pseudo-labeled YouTube data and fine-tuning on the clean
         # dataset consistently improves ADE, FDE, and collision metrics across evaluation settings".
         claim("Fine-tuned SelfD (what-if uniform) improves ADE, FDE and Coll. over the baseline "
@@ -331,12 +345,22 @@ def _pseudo_labeling(claim) -> list[Claim]:
         # 4.35, 5.16 ADE, the worst pre-trained row on every target).
         claim("Pre-training on VO pseudo-labels gives the worst pre-trained row on every target",
               best_of("pretrained_vo", "pretrained_", targets=TARGETS, worst=True)),
+        # Ours: where SelfD's gains come from (Sec. 1: web video of many views teaches the planner to see).
+        claim(f"Image use: fine-tuned SelfD's (what-if uniform) {ADE} on every target is lower with the "
+              "target's images than with mid-grey images (the same weights)",
+              uses_image("finetuned_whatif_uniform", TARGETS), control=True),
     ]
 
 
 @claims("harsh", baseline="bev_planner", subset="night")
 def _harsh(claim) -> list[Claim]:
+    day = tuple(relit(t, "day") for t in ("nuscenes_singapore", "waymo"))
     return [
+        # Ours: night can only take away what the image gives; where the baseline's day score owes
+        # nothing to the image, darkness has nothing to remove and the night gate cannot hold.
+        claim(f"Image-use gate: the baseline's (bev_planner) relit-day {ADE} on nS-Singapore and Waymo is "
+              "lower with the images than with mid-grey images (the same weights)",
+              uses_image("bev_planner", day), gate=True, control=True),
         # Table 3 against Table 2: the baseline's night ADE is 1.67 on nS-Singapore (1.14 overall) and
         # 1.81 on Waymo (1.53): night is the harsh condition. A precondition of Table 3's claim.
         claim(f"Night is harder than day: the baseline's (bev_planner) night {ADE} exceeds its day "

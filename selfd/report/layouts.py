@@ -43,7 +43,10 @@ METRIC_LABELS = {"ade": "ADE", "fde": "FDE", "coll": "Coll. %", "sr": "SR %", "r
                  # Table 5's failed episodes by cause (counts per seed)
                  "collision": "collision", "off_route": "off route", "timeout": "timeout", "stuck": "stopped"}
 METRIC_ORDER = list(METRIC_LABELS)
-ROW_LABELS = {"blind": "Blind (speed + command regression, no image)"}  # rows the paper does not have
+GREY = "mid-grey images (control: the same weights)"
+ROW_LABELS = {"blind": "Blind (speed + command regression, no image)",  # rows the paper does not have
+              "grey_bev_planner": f"bev_planner, {GREY}", "grey_finetuned": f"finetuned, {GREY}",
+              "grey_finetuned_whatif_uniform": f"finetuned_whatif_uniform, {GREY}"}
 
 
 def better_sign(metric: str) -> int:

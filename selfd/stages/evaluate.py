@@ -1,6 +1,8 @@
 """evaluate: open-loop metrics of a trained planner on a prepared store's labelled samples.
 
-Config: {"subsets": {name: "column==value"}} (condition subsets beside "all").
+Config: {"subsets": {name: "column==value"}} (condition subsets beside "all"), and "image":
+"grey" where the planner is to see every image replaced by mid-grey (IMAGES; absent: the real
+images): the control that measures what a planner's score owes to the image on a dataset.
 Inputs: "checkpoint" (a train entry, or a blind one), "data" (a prepare entry). Output: metrics.json,
 {subset: {"ade", "fde", "coll", "n"}} as written by selfd.core.io.write_json, and
 scenes.json, {subset: {scene id: the same over that scene's frames}} (the store's `scene`
@@ -26,32 +28,43 @@ from selfd.stages.prepare import open_store
 from selfd.stages.registry import StageContext, stage
 
 METRICS, SCENES = "metrics.json", "scenes.json"
+GREY = 128  # uint8 mid-grey: an image with no content, the same for every frame
+
+
+def grey_image(item: dict) -> dict:
+    return item | {"image": torch.full_like(item["image"], GREY)}
+
+
+IMAGES = {"real": None, "grey": grey_image}  # what an evaluation feeds the planner: the item transform
 
 
 def score_planner(model: torch.nn.Module, store: Store, subsets: dict[str, str],
-                  ctx: StageContext | None = None) -> tuple[dict, dict]:
-    """ADE / FDE / collision rate of `model` on every labelled sample of `store`, per subset,
-    and per subset and scene (selfd.evaluate.metrics.open_loop_tables)."""
+                  ctx: StageContext | None = None, image: str = "real") -> tuple[dict, dict]:
+    """ADE / FDE / collision rate of `model` on every labelled sample of `store` (its images
+    as IMAGES[image] makes them), per subset, and per subset and scene
+    (selfd.evaluate.metrics.open_loop_tables)."""
+    if image not in IMAGES:
+        raise SelfdError(f"image={image!r}: unknown; known: {', '.join(IMAGES)}")
     ctx = ctx or StageContext()
     check_input_size(store, model)
     rows = np.flatnonzero(store.labelled)
     if not len(rows):
         raise SelfdError(f"{store.path}: no labelled samples to evaluate on")
-    pred = predict(model, SampleDataset(store, rows), ctx.eval_batch_size, ctx.device)
+    pred = predict(model, SampleDataset(store, rows, IMAGES[image]), ctx.eval_batch_size, ctx.device)
     meta = store.index.iloc[rows][list(META_COLUMNS)].reset_index(drop=True)
     agents = [store.agents(i) for i in rows]
     return open_loop_tables(pred["waypoints"], store.waypoints[rows], agents, meta, subsets)
 
 
 def evaluate_planner(model: torch.nn.Module, store: Store, subsets: dict[str, str],
-                     ctx: StageContext | None = None) -> dict[str, dict[str, float]]:
+                     ctx: StageContext | None = None, image: str = "real") -> dict[str, dict[str, float]]:
     """ADE / FDE / collision rate of `model` on every labelled sample of `store`, per subset."""
-    return score_planner(model, store, subsets, ctx)[0]
+    return score_planner(model, store, subsets, ctx, image)[0]
 
 
 @stage("evaluate", version="2")
 def evaluate_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
     metrics, scenes = score_planner(load_model(inputs["checkpoint"]), open_store(inputs["data"]),
-                                    config["subsets"], ctx)
+                                    config["subsets"], ctx, config.get("image", "real"))
     write_json(metrics, out / METRICS)
     write_json(scenes, out / SCENES)

@@ -85,9 +85,12 @@ def train_node(cfg: dict, data: Node | dict[str, Node], label: str, init: Node |
 
 
 def evaluate_node(cfg: dict, checkpoint_ref: str, data_ref: str, label: str) -> Node:
-    """The evaluate stage of a train entry on a prepared store, over cfg's condition subsets."""
-    return Node("evaluate", {"subsets": cfg["subsets"]}, {"checkpoint": checkpoint_ref, "data": data_ref},
-                label=label)
+    """The evaluate stage of a train entry on a prepared store, over cfg's condition subsets,
+    with cfg's eval_image (in the config only when not the real images: their keys stay)."""
+    image = cfg.get("eval_image", "real")
+    config = {"subsets": cfg["subsets"]} | ({"image": image} if image != "real" else {})
+    return Node("evaluate", config, {"checkpoint": checkpoint_ref, "data": data_ref},
+                label=label + (f" ({image} images)" if image != "real" else ""))
 
 
 def source_node(plan: CellPlan, cfg: dict) -> Node:

@@ -8,6 +8,7 @@ import types
 import typing
 
 from selfd.models.planner import PlannerConfig
+from selfd.stages.evaluate import IMAGES as EVAL_IMAGES
 from selfd.sweep.config import ConfigError
 from selfd.train.fixmatch import FixMatchConfig
 from selfd.train.loop import TrainConfig
@@ -75,6 +76,8 @@ def _check(values: dict, cls, prefix: str) -> None:
 def check_options(cfg: dict) -> None:
     """A resolved config's counts and typed options; ConfigError naming the first bad one."""
     check_counts(cfg)
+    if cfg.get("eval_image", "real") not in EVAL_IMAGES:
+        raise ConfigError(f"eval_image={cfg['eval_image']!r}: expected one of {', '.join(EVAL_IMAGES)}")
     for section, classes in SECTIONS.items():
         for cls in classes:
             _check(cfg.get(section) or {}, cls, section)
