@@ -5,8 +5,10 @@ FLOPs per sample (torch's flop counter, forward + backward). Step variants (toda
 fused Adam, channels_last) and the GEMM run interleaved, A B C A B C ..., and each is the median
 of its rounds, so contention from other work on the cores hits them alike. The trainer (train():
 loader, augmentation, logging) runs with the fastest variant's settings, interleaved with that
-variant's raw step; its epoch end (sums, last.pt) is timed apart, as a share of a laptop epoch. torch.compile is not among the variants: on this CPU its first
-compile of the step takes minutes, longer than a laptop-profile training (see performance.md).
+variant's raw step; its epoch end (sums, last.pt) is timed apart, as a share of a laptop epoch.
+torch.compile (inductor) of the fastest variant's model runs beside them, its first step (the
+compile) timed apart; it is not a training option: on this CPU the compile takes about a minute
+and the compiled step was no faster than eager (2026-12-17).
 Where the rest of the peak goes: torch's profiler over one call of the fastest step gives the
 convolutions' share of its time and the time of their backward over their forward (the backward
 does twice the forward's FLOPs, so 2 is the GEMM-bound ideal; oneDNN's weight gradients run slower).
@@ -46,21 +48,40 @@ def model(channels_last: bool = False, backbone: str = "resnet18", image_size=SI
     return net.to(memory_format=torch.channels_last) if channels_last else net
 
 
-def raw_steps(batch: dict, fused: bool, channels_last: bool, **planner):
-    """A call of STEPS forward + loss + backward + Adam steps on one batch already in memory."""
+def raw_steps(batch: dict, fused: bool, channels_last: bool, compiled: list | None = None, **planner):
+    """A call of STEPS forward + loss + backward + Adam steps on one batch already in memory.
+    `compiled`: a list to append the first step's seconds to, for a torch.compile'd model."""
     net = model(channels_last, **planner)
     opt = torch.optim.Adam(net.parameters(), 1e-3, fused=fused)
     image = batch["image"].contiguous(memory_format=torch.channels_last) if channels_last else batch["image"]
+    forward = torch.compile(net) if compiled is not None else net
 
     def run() -> None:
         for _ in range(STEPS):
-            out = net(image, batch["speed"], batch["command"])
+            out = forward(image, batch["speed"], batch["command"])
             loss, _ = planner_loss(net, out, batch, LossConfig())
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-    run()  # warm-up: allocator, Adam state
+    start = time.perf_counter()
+    run()  # warm-up: allocator, Adam state (and the compile)
+    if compiled is not None:
+        compiled.append(time.perf_counter() - start)
     return run
+
+
+def compiled_steps(batch: dict, variant: dict, tmp: str) -> tuple:
+    """(raw steps of `variant` through torch.compile, the first call's seconds), or (None, why).
+    Inductor compiles into an empty cache under `tmp`: the first call is a cold compile."""
+    first: list[float] = []
+    old = os.environ.get("TORCHINDUCTOR_CACHE_DIR")
+    os.environ["TORCHINDUCTOR_CACHE_DIR"] = os.path.join(tmp, "inductor")
+    try:
+        return raw_steps(batch, **variant, compiled=first), first[0]
+    except Exception as e:  # no C++ compiler, an unsupported op: the row says so
+        return None, f"torch.compile failed: {type(e).__name__}: {str(e).splitlines()[0][:80]}"
+    finally:
+        os.environ.pop("TORCHINDUCTOR_CACHE_DIR") if old is None else os.environ.update(TORCHINDUCTOR_CACHE_DIR=old)
 
 
 class _EpochClock(Hook):
@@ -115,9 +136,14 @@ def run() -> list[Result]:
         fns["laptop"] = raw_steps(small, fused=True, channels_last=False, **LAPTOP)
         fns["laptop cl"] = raw_steps(small, fused=True, channels_last=True, **LAPTOP)
         fns["gemm"] = gemm_seconds()
+        fastest = "fused Adam + channels_last"  # the fastest in every run so far; the compile's base
+        fns["compiled"], compile_first = compiled_steps(batch, VARIANTS[fastest], tmp)
+        if fns["compiled"] is None:
+            del fns["compiled"]
         step = interleaved(fns, ROUNDS)
         gemm = gemm_gflops(step.pop("gemm"))
         laptop = [STEPS * BATCH / step.pop(k) for k in ("laptop", "laptop cl")]
+        compiled = (step.pop("compiled", None), compile_first, fastest)
         best = min(step, key=step.get)
         ends: list[float] = []
         fns = {"raw": raw_steps(batch, **VARIANTS[best]),
@@ -127,8 +153,17 @@ def run() -> list[Result]:
         convs = conv_profile(raw_steps(batch, **VARIANTS[best]))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    return (_results(step, best, pair, gemm, backbone, heads) + _laptop_result(laptop, laptop_flops, gemm)
-            + _conv_results(*convs, best))
+    return (_results(step, best, pair, gemm, backbone, heads) + _compile_results(step, compiled)
+            + _laptop_result(laptop, laptop_flops, gemm) + _conv_results(*convs, best))
+
+
+def _compile_results(step: dict, compiled: tuple) -> list[Result]:
+    seconds, first, base = compiled
+    note = f"{base} + torch.compile (inductor); resnet18 bev_multi {SIZE[0]}x{SIZE[1]}, batch {BATCH}"
+    if seconds is None:
+        return [Result("torch.compile step / its eager variant", float("nan"), "x", note=first)]
+    return [Result("torch.compile step / its eager variant", step[base] / seconds, "x", note=note),
+            Result("torch.compile first call (cold compile + 3 steps)", first, "s", note=note)]
 
 
 def _laptop_result(rates: list[float], flops: float, gemm: float) -> list[Result]:
