@@ -219,6 +219,30 @@ def test_augment_zero_magnitudes_are_identity_and_blur_smooths():
     assert blurred.float().mean() == pytest.approx(checker.float().mean(), abs=2)
 
 
+def test_rig_jitter_zooms_about_the_centre_and_shifts_vertically():
+    off = AugmentConfig(brightness=0, contrast=0, saturation=0, gamma=0, noise_std=0)
+    rows = (torch.arange(32)[:, None] * 8).to(torch.uint8).expand(32, 48)  # brightness = row index
+    img = rows.expand(4, 3, 32, 48).contiguous()
+    shifted = photometric(img, replace(off, shift=0.25), 3)
+    moved = shifted[:, 0, 16, 24].float() - img[:, 0, 16, 24].float()   # rows move by up to 4 (of 16)
+    assert moved.abs().max() > 8 and moved.abs().max() <= 4 * 8 + 1 and torch.equal(shifted[..., 0], shifted[..., -1])
+    zoomed = photometric(img, replace(off, zoom=0.3), 3)
+    assert (zoomed[:, 0, 16].float() - img[:, 0, 16].float()).abs().max() <= 8   # the centre stays
+    assert not torch.equal(zoomed, img) and torch.equal(zoomed, photometric(img, replace(off, zoom=0.3), 3))
+    flat = torch.full((2, 3, 8, 8), 77, dtype=torch.uint8)                # edges replicated: nothing to see
+    assert torch.equal(photometric(flat, replace(off, zoom=0.3, shift=0.2), 4), flat)
+
+
+def test_rig_jitter_enters_a_train_key_only_when_set():
+    from test_sweep import SMOKE
+
+    from selfd.sweep.cells import expand
+    plain, jitter = (expand(["+table=pseudo_labeling", *SMOKE, "rows=[bev_planner]", *extra])[0].plan.nodes["train"]
+                     for extra in ([], ["train.augment.zoom=0.34", "train.augment.shift=0.1"]))
+    assert "zoom" not in plain.config["train"]["augment"] and plain.ref != jitter.ref
+    assert jitter.config["train"]["augment"] | {} == plain.config["train"]["augment"] | {"zoom": 0.34, "shift": 0.1}
+
+
 def test_init_weights_loads_the_weights_only(tmp_path, uninterrupted):
     _, full = uninterrupted
     model = ToyPlanner(seed=99)

@@ -23,3 +23,5 @@ augment:
   gamma: 0.2
   noise_std: 4.0
   blur_prob: 0.0
+  zoom: 0.0        # rig jitter (ours): scale ~ exp(U[-zoom, zoom]); 0.34 spans FOV ~ 0.7-1.4x
+  shift: 0.0       # rig jitter (ours): vertical shift ~ U[-shift, shift] x half the height

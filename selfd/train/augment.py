@@ -21,6 +21,9 @@ class AugmentConfig:
 
     brightness/contrast/saturation: factor ~ U[1 - m, 1 + m]. gamma: exponent ~ exp(U[-m, m]).
     noise_std: sigma ~ U[0, noise_std] in 0..255 units. blur_prob: chance of a 3x3 Gaussian blur.
+    zoom / shift (rig jitter, ours, not the paper's): scale ~ exp(U[-zoom, zoom]) about the image
+    centre (a focal length change) and a vertical shift ~ U[-shift, shift] × half the height (a
+    pitch or mount change), edges replicated; the plan in metres stays the label.
     """
 
     enabled: bool = True
@@ -30,6 +33,8 @@ class AugmentConfig:
     gamma: float = 0.2
     noise_std: float = 4.0
     blur_prob: float = 0.0
+    zoom: float = 0.0
+    shift: float = 0.0
 
 
 def _uniform(g: torch.Generator, n: int, low: float, high: float) -> torch.Tensor:
@@ -51,6 +56,15 @@ def _blur3(x: torch.Tensor) -> torch.Tensor:
     p = F.pad(x, (1, 1, 1, 1), mode="replicate")
     h = p[..., :-2] + 2 * p[..., 1:-1] + p[..., 2:]
     return (h[..., :-2, :] + 2 * h[..., 1:-1, :] + h[..., 2:, :]) / 16
+
+
+def _rig_jitter(x: torch.Tensor, scale: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
+    """Per-sample zoom by `scale` about the centre and vertical shift by `shift` half-heights."""
+    theta = torch.zeros(len(scale), 2, 3)
+    theta[:, 0, 0] = theta[:, 1, 1] = 1 / scale
+    theta[:, 1, 2] = shift
+    grid = F.affine_grid(theta.to(x.device, x.dtype), list(x.shape), align_corners=False)
+    return F.grid_sample(x, grid, mode="bilinear", padding_mode="border", align_corners=False)
 
 
 def _to_float(images: torch.Tensor, gamma: torch.Tensor | None) -> torch.Tensor:
@@ -75,6 +89,8 @@ def photometric(images: torch.Tensor, cfg: AugmentConfig, seed: int) -> torch.Te
     contrast = _uniform(g, b, 1 - cfg.contrast, 1 + cfg.contrast)
     sat = _uniform(g, b, 1 - cfg.saturation, 1 + cfg.saturation)
     x = _to_float(images, gamma)
+    if cfg.zoom > 0 or cfg.shift > 0:
+        x = _rig_jitter(x, torch.exp(_uniform(g, b, -cfg.zoom, cfg.zoom)), _uniform(g, b, -cfg.shift, cfg.shift))
     # brightness, then contrast about the mean grey, then saturation about each pixel's grey,
     # folded into one affine map: y = br * (c * (s*x + (1-s)*grey - mean) + mean)
     grey = _gray(x)
