@@ -48,13 +48,13 @@ def model(channels_last: bool = False, backbone: str = "resnet18", image_size=SI
     return net.to(memory_format=torch.channels_last) if channels_last else net
 
 
-def raw_steps(batch: dict, fused: bool, channels_last: bool, compiled: list | None = None, **planner):
-    """A call of STEPS forward + loss + backward + Adam steps on one batch already in memory.
-    `compiled`: a list to append the first step's seconds to, for a torch.compile'd model."""
+def raw_steps(batch: dict, fused: bool, channels_last: bool, compile: bool = False, **planner):
+    """A call of STEPS forward + loss + backward + Adam steps on one batch already in memory
+    (through torch.compile where `compile`); made with one warm-up call."""
     net = model(channels_last, **planner)
     opt = torch.optim.Adam(net.parameters(), 1e-3, fused=fused)
     image = batch["image"].contiguous(memory_format=torch.channels_last) if channels_last else batch["image"]
-    forward = torch.compile(net) if compiled is not None else net
+    forward = torch.compile(net) if compile else net
 
     def run() -> None:
         for _ in range(STEPS):
@@ -63,25 +63,25 @@ def raw_steps(batch: dict, fused: bool, channels_last: bool, compiled: list | No
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-    start = time.perf_counter()
     run()  # warm-up: allocator, Adam state (and the compile)
-    if compiled is not None:
-        compiled.append(time.perf_counter() - start)
     return run
 
 
 def compiled_steps(batch: dict, variant: dict, tmp: str) -> tuple:
     """(raw steps of `variant` through torch.compile, the first call's seconds), or (None, why).
     Inductor compiles into an empty cache under `tmp`: the first call is a cold compile."""
-    first: list[float] = []
     old = os.environ.get("TORCHINDUCTOR_CACHE_DIR")
     os.environ["TORCHINDUCTOR_CACHE_DIR"] = os.path.join(tmp, "inductor")
+    start = time.perf_counter()
     try:
-        return raw_steps(batch, **variant, compiled=first), first[0]
+        return raw_steps(batch, **variant, compile=True), time.perf_counter() - start
     except Exception as e:  # no C++ compiler, an unsupported op: the row says so
         return None, f"torch.compile failed: {type(e).__name__}: {str(e).splitlines()[0][:80]}"
     finally:
-        os.environ.pop("TORCHINDUCTOR_CACHE_DIR") if old is None else os.environ.update(TORCHINDUCTOR_CACHE_DIR=old)
+        if old is None:
+            del os.environ["TORCHINDUCTOR_CACHE_DIR"]
+        else:
+            os.environ["TORCHINDUCTOR_CACHE_DIR"] = old
 
 
 class _EpochClock(Hook):
@@ -136,7 +136,7 @@ def run() -> list[Result]:
         fns["laptop"] = raw_steps(small, fused=True, channels_last=False, **LAPTOP)
         fns["laptop cl"] = raw_steps(small, fused=True, channels_last=True, **LAPTOP)
         fns["gemm"] = gemm_seconds()
-        fastest = "fused Adam + channels_last"  # the fastest in every run so far; the compile's base
+        fastest = "fused Adam + channels_last"  # the compile's base: the trainer's default (runtime.channels_last)
         fns["compiled"], compile_first = compiled_steps(batch, VARIANTS[fastest], tmp)
         if fns["compiled"] is None:
             del fns["compiled"]

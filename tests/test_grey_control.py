@@ -10,6 +10,7 @@ from test_claims import SCENES, _data, _runs, _scene_effect
 from test_sweep import SMOKE
 
 from selfd.data.schema import K
+from selfd.data.store import Store
 from selfd.errors import SelfdError
 from selfd.report.claims import CLAIMS, FAILS, HOLDS, UNRESOLVED, Claim, better, judge
 from selfd.report.layouts import BY_NAME
@@ -33,14 +34,12 @@ class Brightness(torch.nn.Module):
 
 
 def test_grey_images_are_what_the_planner_sees(tmp_path):
-    from selfd.data.store import Store
     write_source(tmp_path / "store", np.linspace(1, 11, 12), np.arange(12) % 3)
     store, ctx = Store(tmp_path / "store"), StageContext()
-    gt = store.waypoints[:, :, 0] - 1.0   # Brightness on mid-grey: exactly 1 m short of the plans' x
     model = Brightness()
     grey = score_planner(model, store, {}, ctx, "grey")[0]["all"]
     real = score_planner(model, store, {}, ctx)[0]["all"]
-    dist = np.hypot(gt, store.waypoints[:, :, 1])
+    dist = np.hypot(store.waypoints[:, :, 0] - 1.0, store.waypoints[:, :, 1])  # on mid-grey it plans x = 1
     assert grey["ade"] == pytest.approx(dist.mean(), abs=1e-5)
     assert abs(real["ade"] - grey["ade"]) > 1e-3   # the random images are not mid-grey
     with pytest.raises(SelfdError, match="image='dark': unknown; known: real, grey"):

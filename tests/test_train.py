@@ -240,7 +240,7 @@ def test_rig_jitter_enters_a_train_key_only_when_set():
     plain, jitter = (expand(["+table=pseudo_labeling", *SMOKE, "rows=[bev_planner]", *extra])[0].plan.nodes["train"]
                      for extra in ([], ["train.augment.zoom=0.34", "train.augment.shift=0.1"]))
     assert "zoom" not in plain.config["train"]["augment"] and plain.ref != jitter.ref
-    assert jitter.config["train"]["augment"] | {} == plain.config["train"]["augment"] | {"zoom": 0.34, "shift": 0.1}
+    assert jitter.config["train"]["augment"] == plain.config["train"]["augment"] | {"zoom": 0.34, "shift": 0.1}
 
 
 def test_init_weights_loads_the_weights_only(tmp_path, uninterrupted):

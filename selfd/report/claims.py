@@ -22,14 +22,13 @@ from functools import partial
 from typing import Callable
 
 from selfd.report.intervals import decide, gain
-from selfd.report.layouts import METRIC_LABELS, better_sign, column_label
+from selfd.report.layouts import GREY_PREFIX, METRIC_LABELS, better_sign, column_label
 from selfd.report.paired import TableData, compare, describe, name, stat, table_data
 
 HOLDS, FAILS, UNRESOLVED, NOT_RUN = "holds", "does not hold", "unresolved", "not run yet"
 STATUS = {1: HOLDS, -1: FAILS, 0: UNRESOLVED}
 TARGETS = ("nuscenes_singapore", "argoverse", "waymo")  # the paper's targets for an nS-Boston source
 SOURCE, BLIND = "nuscenes_boston", "blind"
-GREY = "grey_"  # a row's control twin: grey_<row>, its weights evaluated on mid-grey images
 GATE_FACTOR = 0.8       # issue 11: the planner must beat the blind control by 20 %
 NO_GAIN_MARGIN = 0.05   # ours (the paper gives none): a relative gain below 5 % is "no benefit"
 RELIT = ("day", "night")  # a target's relit twins, <target>_<light> (conf/data/synthetic.yaml)
@@ -191,7 +190,7 @@ def image_gate(row: str, source: str = SOURCE, factor: float = GATE_FACTOR) -> C
 def uses_image(row: str, targets: tuple[str, ...]) -> Callable[[TableData], Verdict]:
     """Row's ADE with each target's images is below its grey twin's (the same weights, every
     image mid-grey): the image, not only speed and command, lowers its error there."""
-    return better_on_every_target(row, GREY + row, targets=targets)
+    return better_on_every_target(row, GREY_PREFIX + row, targets=targets)
 
 
 def relit(target: str, light: str) -> str:

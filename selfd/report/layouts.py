@@ -43,10 +43,8 @@ METRIC_LABELS = {"ade": "ADE", "fde": "FDE", "coll": "Coll. %", "sr": "SR %", "r
                  # Table 5's failed episodes by cause (counts per seed)
                  "collision": "collision", "off_route": "off route", "timeout": "timeout", "stuck": "stopped"}
 METRIC_ORDER = list(METRIC_LABELS)
-GREY = "mid-grey images (control: the same weights)"
-ROW_LABELS = {"blind": "Blind (speed + command regression, no image)",  # rows the paper does not have
-              "grey_bev_planner": f"bev_planner, {GREY}", "grey_finetuned": f"finetuned, {GREY}",
-              "grey_finetuned_whatif_uniform": f"finetuned_whatif_uniform, {GREY}"}
+ROW_LABELS = {"blind": "Blind (speed + command regression, no image)"}  # rows the paper does not have
+GREY_PREFIX = "grey_"  # a row's control twin grey_<row>: its weights evaluated on mid-grey images
 
 
 def better_sign(metric: str) -> int:
@@ -79,4 +77,7 @@ def row_label(value, spec: TableSpec) -> str:
         return f"{float(value):g} h"
     if spec.row_field == "target":
         return DATASET_LABELS.get(value, value)
-    return ROW_LABELS.get(str(value), str(value))
+    name = str(value)
+    if name.startswith(GREY_PREFIX):
+        return f"{row_label(name[len(GREY_PREFIX):], spec)}, mid-grey images (control: the same weights)"
+    return ROW_LABELS.get(name, name)

@@ -91,9 +91,9 @@ def evaluate_node(cfg: dict, checkpoint_ref: str, data_ref: str, label: str) -> 
     """The evaluate stage of a train entry on a prepared store, over cfg's condition subsets,
     with cfg's eval_image (in the config only when not the real images: their keys stay)."""
     image = cfg.get("eval_image", "real")
-    config = {"subsets": cfg["subsets"]} | ({"image": image} if image != "real" else {})
-    return Node("evaluate", config, {"checkpoint": checkpoint_ref, "data": data_ref},
-                label=label + (f" ({image} images)" if image != "real" else ""))
+    config, label = ({"subsets": cfg["subsets"]}, label) if image == "real" else \
+        ({"subsets": cfg["subsets"], "image": image}, f"{label} ({image} images)")
+    return Node("evaluate", config, {"checkpoint": checkpoint_ref, "data": data_ref}, label=label)
 
 
 def source_node(plan: CellPlan, cfg: dict) -> Node:
