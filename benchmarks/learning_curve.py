@@ -59,6 +59,7 @@ def measure(scale: float, epochs: int, overrides: list[str]) -> dict:
     return {"scale": scale, "epochs": epochs, "seed": cfg["seed"], "profile": cfg["profile"]["name"],
             "image_size": list(cfg["profile"]["image_size"]), "backbone": cfg["profile"]["backbone"],
             "lr_schedule": cfg["train"]["lr_schedule"],
+            "rig_jitter": [cfg["train"]["augment"].get(k, 0.0) for k in ("zoom", "shift")],
             "train_frames": frames, "train_wall_s": cache.manifest(train.ref).get("wall_s"),
             "ade": _ade(cache, plans["bev_planner"], cfg["source"]),
             "blind_ade": _ade(cache, plans["blind"], cfg["source"])}
@@ -66,8 +67,10 @@ def measure(scale: float, epochs: int, overrides: list[str]) -> dict:
 
 def _setting(p: dict) -> str:
     """The model and recipe a point was measured with (one line of the figure)."""
+    zoom, shift = p.get("rig_jitter", (0.0, 0.0))  # points measured before it existed had none
+    jitter = f", rig jitter {zoom:g}/{shift:g}" if zoom or shift else ""
     return (f"{p['backbone']} {p['image_size'][0]}x{p['image_size'][1]} "
-            f"{p.get('lr_schedule', 'constant')} lr")
+            f"{p.get('lr_schedule', 'constant')} lr{jitter}")
 
 
 def _key(p: dict) -> str:

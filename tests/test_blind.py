@@ -100,3 +100,13 @@ def test_blind_row_logs_the_same_metric_keys_as_a_bev_row(tmp_path, monkeypatch)
     assert not result.failed and len(result.logged) == 2
     keys = {r.data.tags["row"]: set(r.data.metrics) for r in runs(tmp_path, "architecture")[1]}
     assert keys["blind"] == keys["bev_none"] and "nuscenes_boston/all/ade" in keys["blind"]
+
+
+def test_learning_curve_points_name_their_recipe(tmp_path):
+    from benchmarks.learning_curve import _setting, main
+    out = tmp_path / "lc"
+    main(["points=1x1", f"out={out}", f"cache_dir={tmp_path / 'cache'}", *SMOKE])
+    point, = json.loads(out.with_suffix(".json").read_text())
+    assert point["rig_jitter"] == [0.34, 0.1] and out.with_suffix(".png").stat().st_size > 0
+    assert _setting(point) == "resnet18_w16 48x32 constant lr, rig jitter 0.34/0.1"   # the smoke profile's
+    assert _setting({"backbone": "resnet18", "image_size": [128, 72]}) == "resnet18 128x72 constant lr"

@@ -173,3 +173,15 @@ def test_latest_per_cell_drops_duplicates():
                          "tags.data": "synthetic", "tags.row": ["r", "r", "r", None],
                          "tags.seed": ["0", "0", "1", None]})
     assert sorted(latest_per_cell(runs)["run_id"]) == ["free", "new", "other_seed"]
+
+
+def test_setting_notes_state_the_recipes_departures_from_the_paper():
+    from selfd.report.render import departures, setting_notes
+    ours = pd.DataFrame({"params.train.lr_schedule": ["cosine"], "params.train.augment.zoom": ["0.34"],
+                         "params.train.augment.shift": ["0.0"], "params.model.pretrained": ["None"]})
+    found = departures(ours)
+    assert len(found) == 3 and "cosine" in found[0] and "zoom 0.34" in found[1] and "shift" not in found[1]
+    assert "ImageNet" in found[2] and any(n.startswith("Departures") for n in setting_notes("laptop", "synthetic", ours))
+    papers = pd.DataFrame({"params.train.lr_schedule": ["constant"], "params.train.augment.zoom": ["0.0"],
+                           "params.model.pretrained": ["/w/resnet34.pt"]})
+    assert departures(papers) == [] and departures(pd.DataFrame()) == []

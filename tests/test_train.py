@@ -233,14 +233,19 @@ def test_rig_jitter_zooms_about_the_centre_and_shifts_vertically():
     assert torch.equal(photometric(flat, replace(off, zoom=0.3, shift=0.2), 4), flat)
 
 
-def test_rig_jitter_enters_a_train_key_only_when_set():
+def test_rig_jitter_is_the_profiles_and_enters_a_train_key_only_when_set():
     from test_sweep import SMOKE
 
     from selfd.sweep.cells import expand
-    plain, jitter = (expand(["+table=pseudo_labeling", *SMOKE, "rows=[bev_planner]", *extra])[0].plan.nodes["train"]
-                     for extra in ([], ["train.augment.zoom=0.34", "train.augment.shift=0.1"]))
-    assert "zoom" not in plain.config["train"]["augment"] and plain.ref != jitter.ref
-    assert jitter.config["train"]["augment"] == plain.config["train"]["augment"] | {"zoom": 0.34, "shift": 0.1}
+    def train(table="pseudo_labeling", *extra):
+        return expand([f"+table={table}", *SMOKE, "rows=[bev_planner]", *extra])[0].plan.nodes["train"]
+    jitter, off = train(), train("pseudo_labeling", "profile.rig_jitter.zoom=0", "profile.rig_jitter.shift=0")
+    assert "zoom" not in off.config["train"]["augment"] and off.ref != jitter.ref
+    assert jitter.config["train"]["augment"] | {} == off.config["train"]["augment"] | {"zoom": 0.34, "shift": 0.1}
+    # a known camera (CIL's projection, the closed loop's projected labels) never gets it
+    cil = train("pseudo_labeling", "model=cil").config["train"]["augment"]
+    closed_loop = train("closed_loop").config["train"]["augment"]
+    assert not {"zoom", "shift"} & (cil.keys() | closed_loop.keys())
 
 
 def test_init_weights_loads_the_weights_only(tmp_path, uninterrupted):

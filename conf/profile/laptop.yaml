@@ -29,6 +29,12 @@ lr: 1.0e-3
 lr_schedule: cosine          # or constant (conf/train/default.yaml); the paper states none
 checkpoint_every_steps: null  # last.pt after every epoch: a checkpoint is ~26 MB
 amp: false
+# Rig jitter (ours, a departure: the paper trains without it, from ImageNet features that already
+# see across rigs): every training image zoomed by exp(U[-0.34, 0.34]) (focal length 0.71-1.40x)
+# and shifted vertically by up to 10 % of half its height. Without it the baseline's Waymo score owes
+# nothing to the image (grey images score the same), so night cannot be harder there
+# (reports/experiments/rig_augmentation). Models with a known camera train without it.
+rig_jitter: {zoom: 0.34, shift: 0.1}
 web_hours: 10.0              # nominal hours of web video (Table 2's 10 h) ...
 web_seconds_per_hour: 340.0  # ... each rendered as 340 s of driving (10 h: ~136 clips, ~6,800 frames)
 hours: [1.0, 3.0, 10.0]      # Fig. 7's x axis, 10x like the paper's 10 .. 100 h; 10 h is Table 2's

@@ -12,6 +12,7 @@ lr: 1.0e-3
 lr_schedule: constant     # or cosine (conf/train/default.yaml)
 checkpoint_every_steps: 500
 amp: true                    # bf16 autocast on CUDA (ignored on the CPU)
+rig_jitter: {zoom: 0.0, shift: 0.0}  # none: the paper's recipe (the laptop's is a departure)
 web_hours: 10.0
 web_seconds_per_hour: 3600.0
 hours: [10.0, 30.0, 100.0]   # Fig. 7's x axis (10 .. 100 h)

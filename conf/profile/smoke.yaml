@@ -11,6 +11,7 @@ lr: 1.0e-3
 lr_schedule: constant     # or cosine (conf/train/default.yaml)
 checkpoint_every_steps: null  # last.pt after the (one) epoch only: checkpoints of a ResNet are 100+ MB
 amp: false
+rig_jitter: {zoom: 0.34, shift: 0.1}  # the laptop's, so the tests run its path
 web_hours: 1.0               # nominal hours of web video ...
 web_seconds_per_hour: 10.0   # ... each rendered as this many seconds of driving
 web_clip_seconds: 5.0        # every web clip 5 s (1 h: 2 clips, 20 frames); other profiles: the preset's 20-30 s

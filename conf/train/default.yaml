@@ -23,5 +23,8 @@ augment:
   gamma: 0.2
   noise_std: 4.0
   blur_prob: 0.0
-  zoom: 0.0        # rig jitter (ours): scale ~ exp(U[-zoom, zoom]); 0.34 spans FOV ~ 0.7-1.4x
-  shift: 0.0       # rig jitter (ours): vertical shift ~ U[-shift, shift] x half the height
+  # rig jitter (ours, a departure; the profile sets it): scale ~ exp(U[-zoom, zoom]) about the centre,
+  # vertical shift ~ U[-shift, shift] x half the height. Never for a known camera (CIL, lambda_points:
+  # selfd/sweep/build.py train_node), whose projection the jitter would break.
+  zoom: ${profile.rig_jitter.zoom}
+  shift: ${profile.rig_jitter.shift}

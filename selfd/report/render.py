@@ -107,6 +107,25 @@ def setting_details(runs: pd.DataFrame, skip: tuple[str, ...] = CLOSED_LOOP_KNOB
     return ", ".join(found)
 
 
+def _values(runs: pd.DataFrame, key: str) -> set[str]:
+    return set(runs.get(f"params.{key}", pd.Series(dtype=str)).dropna().map(str)) - {"None", "null", ""}
+
+
+def departures(runs: pd.DataFrame) -> list[str]:
+    """The recipe's departures from the paper's (Appendix A.1) that these runs' params show."""
+    found = []
+    if schedules := _values(runs, "train.lr_schedule") - {"constant"}:
+        found.append(f"the learning rate decays on a {'/'.join(sorted(schedules))} schedule (the paper states none)")
+    jitter = [f"{k} {'/'.join(sorted(v))}" for k in ("zoom", "shift")
+              if (v := _values(runs, f"train.augment.{k}") - {"0.0", "0"})]
+    if jitter:
+        found.append(f"training images get rig jitter ({', '.join(jitter)}: focal length and pitch; ours, "
+                     "never for a model with a known camera: CIL, the closed loop's planners)")
+    if "params.model.pretrained" in runs and not _values(runs, "model.pretrained"):
+        found.append("the backbone starts from random weights (the paper: ImageNet)")
+    return found
+
+
 def setting_notes(profile: str, data: str, runs: pd.DataFrame,
                   skip: tuple[str, ...] = CLOSED_LOOP_KNOBS) -> list[str]:
     """Warnings that keep our numbers from being mistaken for the paper's."""
@@ -116,6 +135,8 @@ def setting_notes(profile: str, data: str, runs: pd.DataFrame,
         notes.append(f"Scaled-down setting: profile {profile}{f' ({details})' if details else ''}. "
                      "Image size, backbone and sample counts are smaller than the paper's "
                      f"({PAPER_SETTING}); these numbers must not be mistaken for the paper's.")
+    if found := departures(runs):
+        notes.append(f"Departures from the paper's recipe: {'; '.join(found)}.")
     if data == "synthetic":
         notes.append("Data: the embedded synthetic world stands in for the real datasets "
                      "(its presets carry their names); these are not nuScenes/Argoverse/Waymo numbers.")

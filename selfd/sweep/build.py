@@ -79,8 +79,9 @@ def train_node(cfg: dict, data: Node | dict[str, Node], label: str, init: Node |
     fixed = model["kind"] == "cil" or loss.get("lambda_points")  # a projection, or labels projected
     model["camera"] = dataset_entry(cfg, cfg["source"])["camera"] if fixed else None
     recipe = {k: v for k, v in cfg["train"].items() if k not in _LOSS_KEYS + _OPTIONAL_LOSS_KEYS} | {"seed": cfg["seed"]}
-    if isinstance(recipe.get("augment"), dict):
-        recipe["augment"] = {k: v for k, v in recipe["augment"].items() if k not in _OPTIONAL_AUGMENT_KEYS or v}
+    if isinstance(recipe.get("augment"), dict):  # rig jitter: never for a known camera, whose projection it breaks
+        recipe["augment"] = {k: v for k, v in recipe["augment"].items()
+                             if k not in _OPTIONAL_AUGMENT_KEYS or (v and not fixed)}
     data = {"data": data} if isinstance(data, Node) else data
     inputs = {k: n.ref for k, n in data.items()} | ({"init": init.ref} if init else {})
     config = {"planner": model, "train": recipe, "loss": loss} | (extra or {})
