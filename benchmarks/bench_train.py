@@ -30,6 +30,7 @@ from selfd.data.dataset import SampleDataset
 from selfd.data.prepare import PrepareArgs, prepare
 from selfd.data.store import Store
 from selfd.models import PlannerConfig, build_planner
+from selfd.train.augment import AugmentConfig
 from selfd.train.loop import Hook, TrainConfig, train
 from selfd.train.losses import LossConfig, planner_loss
 
@@ -37,6 +38,7 @@ from selfd.train.losses import LossConfig, planner_loss
 SIZE, BATCH, STEPS, ROUNDS = (128, 72), 32, 3, 3
 LAPTOP_STEPS = 650 // BATCH  # steps per epoch of that profile (650 samples)
 LAPTOP = dict(backbone="resnet18_w16", image_size=(96, 54))  # today's laptop profile's planner
+RIG_JITTER = dict(zoom=0.34, shift=0.1)  # the laptop profile's rig_jitter: the trainer's augmentation pays it
 VARIANTS = {"eager (today)": dict(fused=False, channels_last=False),
             "fused Adam": dict(fused=True, channels_last=False),
             "fused Adam + channels_last": dict(fused=True, channels_last=True)}
@@ -102,7 +104,8 @@ def trainer_steps(dataset, out_dir: str, channels_last: bool, ends: list[float])
     end's seconds to `ends` (model building and model.pt happen once per training, left out)."""
     # num_workers=0 as in conf (runtime.num_workers): on 2 cores, loader processes would compete
     # with torch's threads, and a memmap store serves ~40K samples/s from the main process
-    cfg = TrainConfig(epochs=1, batch_size=BATCH, num_workers=0, seed=0, device="cpu", channels_last=channels_last)
+    cfg = TrainConfig(epochs=1, batch_size=BATCH, num_workers=0, seed=0, device="cpu", channels_last=channels_last,
+                      augment=AugmentConfig(**RIG_JITTER))
     calls = iter(range(10 ** 6))
 
     def run() -> float:
@@ -208,7 +211,7 @@ def _results(step, best, pair, gemm, backbone, heads) -> list[Result]:
                            f"{r:.1f} samples/s = {r * flops / 1e9:.1f} GFLOP/s; {note}"))
     rows.append(Result(f"fastest step ({best}) / eager", rate[best] / rate["eager (today)"], "x", "", note))
     rows.append(Result("trainer / raw step", pair["raw"] / pair["trainer"], "ratio", ">= 0.95",
-                       f"{best}, train() incl. loader, augmentation, logging (epoch end apart); {note}: "
+                       f"{best}, train() incl. loader, augmentation with rig jitter, logging (epoch end apart); {note}: "
                        f"{STEPS * BATCH / pair['trainer']:.1f} vs {STEPS * BATCH / pair['raw']:.1f} samples/s"))
     laptop_epoch = LAPTOP_STEPS * pair["raw"] / STEPS
     rows.append(Result("epoch end (sums, last.pt) / a laptop epoch", 100 * pair["epoch end"] / laptop_epoch, "%",

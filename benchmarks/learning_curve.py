@@ -92,7 +92,7 @@ def plot(rows: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7.2, 4.2))
+    fig, ax = plt.subplots(figsize=(7.2, 5.0))
     for i, label in enumerate(sorted({_setting(p) for p in rows})):
         pts = [p for p in rows if _setting(p) == label]
         colour = f"C{i}"
@@ -113,7 +113,8 @@ def plot(rows: list[dict], path: Path) -> None:
     ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())  # only the measured points
     ax.set_xlabel("training samples seen (train frames x epochs)")
     ax.set_ylabel("ADE on the source's val split (m)")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.margins(x=0.1, y=0.1)  # room for the points' labels
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2)  # below: no point hidden
     ax.grid(alpha=0.3)
     fig.tight_layout()
     with atomic_write(path, "wb") as f:

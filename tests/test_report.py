@@ -185,3 +185,5 @@ def test_setting_notes_state_the_recipes_departures_from_the_paper():
     papers = pd.DataFrame({"params.train.lr_schedule": ["constant"], "params.train.augment.zoom": ["0.0"],
                            "params.model.pretrained": ["/w/resnet34.pt"]})
     assert departures(papers) == [] and departures(pd.DataFrame()) == []
+    assert departures(ours.assign(**{"tags.stage.statistics": ["k"]})) == []         # no planner in the table
+    assert len(departures(ours.assign(**{"tags.stage.evaluate.waymo": ["k"]}))) == 3

@@ -7,7 +7,9 @@
 # The image gate (ADE <= 0.8 x blind) needs ~10K samples seen: 0.1 x 8 epochs passes (0.70, cosine
 # lr 0.68), 0.1 x 4 does not (0.89), 0.05 x 16 barely misses (0.83) - more frames beat more epochs.
 # So: 1,300 nS-Boston training frames (scale 0.1 of 13K) x 8 epochs, cosine lr decay (a departure:
-# the paper states no schedule), ~90 s per source training.
+# the paper states no schedule), ~90 s per source training. With the rig jitter below the same
+# point scores 0.77 (ratio 0.69; x4 epochs 1.00, x16 0.68, 0.2 x 4 0.83): the jitter costs the
+# source nothing at 8 epochs.
 # Web video: short clips of 20-30 s (each its own town, traffic side, day/dusk/night 50/20/30 %,
 # clear/cloudy/rain 40/35/25 % and camera rig: HFOV 45-100 deg, height 1.1-2.6 m, pitch -3..10 deg,
 # +-0.6 m lateral), one nominal hour = 340 s of driving: 10 h ~ 136 clips, ~6,800 frames at 2 fps =

@@ -112,7 +112,11 @@ def _values(runs: pd.DataFrame, key: str) -> set[str]:
 
 
 def departures(runs: pd.DataFrame) -> list[str]:
-    """The recipe's departures from the paper's (Appendix A.1) that these runs' params show."""
+    """The recipe's departures from the paper's (Appendix A.1) that these runs' params show;
+    none where their stages evaluate no planner (Table 7's statistics)."""
+    stages = [c for c in runs.columns if c.startswith("tags.stage.")]
+    if stages and not any(c.startswith("tags.stage.evaluate") for c in stages):
+        return []
     found = []
     if schedules := _values(runs, "train.lr_schedule") - {"constant"}:
         found.append(f"the learning rate decays on a {'/'.join(sorted(schedules))} schedule (the paper states none)")
