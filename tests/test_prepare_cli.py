@@ -211,9 +211,12 @@ def test_a_data_real_sweep_reads_every_adapter(real_roots, tmp_path, monkeypatch
     from selfd.sweep.run import Settings, run_nodes
     monkeypatch.chdir(tmp_path)
     counts = sweep(["+table=harsh_statistics", *SMOKE, *real_roots])
-    assert not counts.failed and len(counts.logged) == 3
+    assert not counts.failed and len(counts.logged) == 5
     got = {cell.row: metrics for cell, metrics in counts.logged}
-    assert got["waymo"] == {"waymo/all/total_scenes": 2, "waymo/all/night_scenes": 1, "waymo/all/rainy_scenes": 1}
+    assert {k: got["waymo"][f"waymo/all/{k}"] for k in ("total_scenes", "night_scenes", "rainy_scenes")} == {
+        "total_scenes": 2, "night_scenes": 1, "rainy_scenes": 1}
+    # a folder of real video records no conditions: its clips are counted, its night scenes are not
+    assert got["web"]["web/all/total_scenes"] == 1 and "web/all/night_scenes" not in got["web"]
     assert got["argoverse"]["argoverse/all/total_scenes"] == 2  # one Argoverse 1 and one Argoverse 2 log
     assert got["nuscenes_singapore"]["nuscenes_singapore/all/total_scenes"] == 1
     overrides = ["+table=pseudo_labeling", "rows=[pretrained_vo]", *SMOKE, *real_roots]

@@ -16,7 +16,7 @@ import torch
 from selfd.errors import SelfdError
 from selfd.stages import MANIFEST, Cache, Node, StageContext, stage
 from selfd.stages.cache import OWNER, _locked
-from selfd.stages.statistics import scene_counts
+from selfd.stages.statistics import clip_truth, rig_spread, scene_counts, with_clip_truth
 
 CTX = StageContext()
 CALLS: list[str] = []
@@ -199,6 +199,34 @@ def test_scene_counts_count_scenes_not_frames():
     assert counts == {"total_scenes": 4, "night_scenes": 2, "rainy_scenes": 1}
     with pytest.raises(SelfdError, match="column==value"):
         scene_counts(index, {"bad": "no_such_column==1"})
+    # handedness is recorded for web clips only: a store without it leaves the count out
+    assert "left_scenes" not in scene_counts(index, {"left": "handedness==left"})
+    unknown = index.assign(time_of_day="unknown")  # real video: not recorded, so not "no night scene"
+    assert "night_scenes" not in scene_counts(unknown, {"night": "time_of_day==night"})
+
+
+def write_truth(folder, name: str, time_of_day: str, weather: str, handedness: str, fov: float) -> None:
+    np.savez(folder / f"{name}.truth.npz", t=np.zeros(2), ego=np.zeros((2, 4)), command=np.zeros(2, np.int8),
+             fov_deg=fov, mount_height=1.5, pitch_deg=0.0, time_of_day=time_of_day, weather=weather,
+             handedness=handedness)
+
+
+def test_web_clips_take_their_conditions_and_rig_from_the_truth_files(tmp_path):
+    """Web video's index says "unknown"; the world's truth files beside the videos say what a clip is."""
+    videos = tmp_path / "store.videos"
+    videos.mkdir()
+    write_truth(videos, "web_00000", "night", "rain", "left", 50.0)
+    write_truth(videos, "web_00001", "day", "clear", "right", 90.0)
+    index = pd.DataFrame({"dataset": "web", "split": "web", "scene": ["web_00000.mp4"] * 3 + ["web_00001.mp4"] * 2,
+                          "time_of_day": "unknown", "weather": "unknown"})
+    clips = with_clip_truth(index, clip_truth(tmp_path / "store"))
+    conditions = {"night": "time_of_day==night", "rainy": "weather==rain", "left": "handedness==left"}
+    assert scene_counts(clips, conditions) == {"total_scenes": 2, "night_scenes": 1, "rainy_scenes": 1,
+                                               "left_scenes": 1}
+    assert rig_spread(clips) == {"fov_min": 50.0, "fov_max": 90.0, "mount_min": 1.5, "mount_max": 1.5}
+    assert clip_truth(tmp_path / "other") is None and rig_spread(index) == {}  # no videos: the index as it is
+    with pytest.raises(SelfdError, match="web_00002.mp4.*truth"):
+        with_clip_truth(pd.concat([index, index.assign(scene="web_00002.mp4")]), clip_truth(tmp_path / "store"))
 
 
 def test_stage_log_lines_are_json(tmp_path):

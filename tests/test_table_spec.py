@@ -84,8 +84,8 @@ def test_every_committed_table_has_a_complete_spec():
     assert set(TABLE_CLAIMS) <= {s.name for s in specs}  # claims only of tables that exist
     by_name = {s.name: s for s in specs}
     assert by_name["hours"].figure == Figure("hours_curve", "hours.png", "curve")
-    assert by_name["harsh_statistics"].columns == (("", "all", "total_scenes"), ("", "all", "night_scenes"),
-                                                   ("", "all", "rainy_scenes"))
+    assert by_name["harsh_statistics"].columns[:3] == (("", "all", "total_scenes"), ("", "all", "night_scenes"),
+                                                       ("", "all", "rainy_scenes"))
 
 
 def test_a_spec_lacking_its_report_block_is_incomplete():

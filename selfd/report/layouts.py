@@ -33,13 +33,18 @@ DATASET_LABELS = {"nuscenes_boston": "nS-Boston", "nuscenes_singapore": "nS-Sing
                   # relit twins (conf/data/synthetic.yaml): a target's val scenes all at day or night
                   "nuscenes_singapore_day": "nS-Singapore relit day",
                   "nuscenes_singapore_night": "nS-Singapore relit night",
-                  "waymo_day": "Waymo relit day", "waymo_night": "Waymo relit night"}
+                  "waymo_day": "Waymo relit day", "waymo_night": "Waymo relit night",
+                  "web": "Web video"}
 
 LOWER_IS_BETTER = ("ade", "fde", "coll", "coll_per_10km")
 HIGHER_IS_BETTER = ("sr", "rc")
 METRIC_LABELS = {"ade": "ADE", "fde": "FDE", "coll": "Coll. %", "sr": "SR %", "rc": "RC %",
                  "coll_per_10km": "Coll./10 km", "total_scenes": "Total scenes",
                  "night_scenes": "Night scenes", "rainy_scenes": "Rainy scenes",
+                 # Table 7's web set (selfd/stages/statistics.py)
+                 "dusk_scenes": "Dusk scenes", "left_hand_scenes": "Left-hand scenes",
+                 "train_frames": "Train frames", "fov_min": "FOV min °", "fov_max": "FOV max °",
+                 "mount_min": "Mount min m", "mount_max": "Mount max m",
                  # Table 5's failed episodes by cause (counts per seed)
                  "collision": "collision", "off_route": "off route", "timeout": "timeout", "stuck": "stopped"}
 METRIC_ORDER = list(METRIC_LABELS)
