@@ -104,11 +104,16 @@ def world_spec(args: PrepareArgs) -> SplitSpec:
     return SplitSpec(args.source, split, max(1, n), args.size, args.seed, time_of_day=args.time_of_day)
 
 
+def videos_folder(store: Path) -> Path:
+    """Where the world's web videos of a prepared store are written: `<store>.videos/` beside it."""
+    return store.with_name(store.name + ".videos")
+
+
 def source_samples(args: PrepareArgs, kind: str, scan: VideoScan) -> tuple[Iterator[Sample], int | None]:
     """The samples to store and how many to expect (None when unknown)."""
     if kind == WORLD and args.source == "web":
         web = WebSpec(args.hours, args.seconds_per_hour, args.video_fps, args.size, args.seed, args.clip_seconds)
-        folder = write_web_videos(Path(args.out).with_name(Path(args.out).name + ".videos"), web, args.workers)
+        folder = write_web_videos(videos_folder(Path(args.out)), web, args.workers)
         return get_adapter("video").iter_samples(folder, image_size=args.size, fps=args.fps, scan=scan), None
     if kind == WORLD:
         spec = world_spec(args)

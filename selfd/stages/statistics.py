@@ -16,13 +16,14 @@ import numpy as np
 import pandas as pd
 
 from selfd.core.io import write_json
+from selfd.data.prepare import videos_folder
 from selfd.errors import SelfdError
 from selfd.stages.evaluate import METRICS
 from selfd.stages.prepare import open_store
 from selfd.stages.registry import StageContext, stage
+from selfd.world.webvideo import TRUTH_SUFFIX
 
 SCENE = ["dataset", "split", "scene"]  # what tells one driving scene from another
-TRUTH = ".truth.npz"  # selfd/world/webvideo.py: one beside each rendered web video
 CLIP_CONDITIONS = ("time_of_day", "weather", "handedness")  # a clip's, from its truth file
 RIG = {"fov": "fov_deg", "mount": "mount_height"}  # metric prefix -> truth field
 UNKNOWN = "unknown"  # what an adapter records where its source does not say
@@ -49,11 +50,11 @@ def scene_counts(index: pd.DataFrame, conditions: dict[str, str]) -> dict[str, i
 def clip_truth(store_path: Path) -> pd.DataFrame | None:
     """Per rendered web clip of a store (column `scene`, its video's name): its conditions and
     rig, from the truth files; None for a store of no rendered videos."""
-    folder = store_path.with_name(store_path.name + ".videos")
+    folder = videos_folder(store_path)
     rows = []
-    for file in (sorted(folder.glob("*" + TRUTH)) if folder.is_dir() else []):
+    for file in (sorted(folder.glob("*" + TRUTH_SUFFIX)) if folder.is_dir() else []):
         with np.load(file) as truth:
-            rows.append({"scene": file.name[:-len(TRUTH)] + ".mp4",
+            rows.append({"scene": file.name[:-len(TRUTH_SUFFIX)] + ".mp4",
                          **{k: str(truth[k]) for k in CLIP_CONDITIONS},
                          **{k: float(truth[k]) for k in RIG.values()}})
     return pd.DataFrame(rows) if rows else None
@@ -64,7 +65,7 @@ def with_clip_truth(index: pd.DataFrame, truth: pd.DataFrame | None) -> pd.DataF
         return index
     missing = sorted(set(index["scene"]) - set(truth["scene"]))
     if missing:
-        raise SelfdError(f"web clip {missing[0]!r} has no {TRUTH} beside its video")
+        raise SelfdError(f"web clip {missing[0]!r} has no {TRUTH_SUFFIX} beside its video")
     return index.drop(columns=[c for c in CLIP_CONDITIONS if c in index]).merge(truth, on="scene", how="left")
 
 

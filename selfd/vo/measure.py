@@ -31,6 +31,7 @@ from selfd.data.schema import FORWARD
 from selfd.errors import SelfdError
 from selfd.vo.frames import track_labels
 from selfd.vo.odometry import VOConfig, video_odometry
+from selfd.world.webvideo import TRUTH_SUFFIX
 
 
 @dataclass
@@ -50,7 +51,7 @@ class VOError:
 
 def truth_track(path: Path) -> tuple[PoseTrack, dict]:
     """The expert's pose track of a rendered web video, its camera and time of day (`<name>.truth.npz`)."""
-    file = path.with_suffix(".truth.npz")
+    file = path.with_suffix(TRUTH_SUFFIX)
     try:
         truth = np.load(file)
         t, ego = truth["t"], truth["ego"]
@@ -81,9 +82,9 @@ def _video_rows(path: Path, cfg: VOConfig, fps: float, horizon: Horizon, true_ca
 def measure_vo(videos, cfg: VOConfig = VOConfig(), fps: float = 2.0, horizon: Horizon = Horizon(),
                true_camera: bool = False, max_videos: int | None = None) -> VOError:
     """VO error over the rendered web videos in `videos` (those with a truth file)."""
-    files = sorted(p for p in Path(videos).glob("*.mp4") if p.with_suffix(".truth.npz").is_file())
+    files = sorted(p for p in Path(videos).glob("*.mp4") if p.with_suffix(TRUTH_SUFFIX).is_file())
     if not files:
-        raise SelfdError(f"{videos}: no rendered web videos with .truth.npz files")
+        raise SelfdError(f"{videos}: no rendered web videos with {TRUTH_SUFFIX} files")
     files = files[:max_videos]
     rows = [r for f in tqdm(files, desc="measure VO", unit="video", disable=None)
             for r in _video_rows(f, cfg, fps, horizon, true_camera)]

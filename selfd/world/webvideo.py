@@ -31,6 +31,7 @@ from selfd.world.generate import SceneLook, SplitSpec, draw_look, frame_steps, s
 from selfd.world.presets import get_preset
 
 DONE = "videos.json"
+TRUTH_SUFFIX = ".truth.npz"  # beside each video: the expert's trajectory, camera and conditions
 
 
 @dataclass(frozen=True)
@@ -105,7 +106,7 @@ def _write_scene(args: tuple[WebSpec, int, str]) -> str:
         writer.write(cv2.cvtColor(view.frame(step), cv2.COLOR_RGB2BGR))
     writer.release()
     cam, app, ep = view.camera, view.appearance, view.episode
-    np.savez(Path(folder) / f"{name}.truth.npz", t=ep.t[steps] - ep.t[steps[0]], ego=ep.ego[steps],
+    np.savez(Path(folder) / f"{name}{TRUTH_SUFFIX}", t=ep.t[steps] - ep.t[steps[0]], ego=ep.ego[steps],
              command=ep.command[steps], fov_deg=cam.fov_deg, mount_height=cam.mount_height,
              pitch_deg=cam.pitch_deg, time_of_day=app.time_of_day, weather=app.weather,
              handedness=view.town.handedness)
