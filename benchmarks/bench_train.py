@@ -1,8 +1,9 @@
 """Training: the step against the machine's limit, step variants side by side, trainer vs raw step.
 
-The limit is this machine's fp32 GEMM peak (2048^2 torch.mm, all cores) and the model's training
-FLOPs per sample (torch's flop counter, forward + backward). Step variants (today's eager step,
-fused Adam, channels_last) and the GEMM run interleaved, A B C A B C ..., and each is the median
+The limit is this machine's fp32 peak (the higher of a 2048^2 torch.mm and a large oneDNN 3x3
+convolution, all cores: benchmarks/limits.py) and the model's training FLOPs per sample (torch's
+flop counter, forward + backward). Step variants (today's eager step, fused Adam, channels_last)
+and the two peak kernels run interleaved, A B C A B C ..., and each is the median
 of its rounds, so contention from other work on the cores hits them alike. The trainer (train():
 loader, augmentation, logging) runs with the fastest variant's settings, interleaved with that
 variant's raw step; its epoch end (sums, last.pt) is timed apart, as a share of a laptop epoch.
@@ -25,7 +26,7 @@ from dataclasses import replace
 import torch
 
 from benchmarks.harness import Result
-from benchmarks.limits import gemm_gflops, gemm_seconds, interleaved, training_flops
+from benchmarks.limits import conv_gflops, conv_seconds, gemm_gflops, gemm_seconds, interleaved, training_flops
 from selfd.data.dataset import SampleDataset
 from selfd.data.prepare import PrepareArgs, prepare
 from selfd.data.store import Store
@@ -138,13 +139,14 @@ def run() -> list[Result]:
         fns = {name: raw_steps(batch, **v) for name, v in VARIANTS.items()}
         fns["laptop"] = raw_steps(small, fused=True, channels_last=False, **LAPTOP)
         fns["laptop cl"] = raw_steps(small, fused=True, channels_last=True, **LAPTOP)
-        fns["gemm"] = gemm_seconds()
+        fns["gemm"], fns["conv peak"] = gemm_seconds(), conv_seconds()
         fastest = "fused Adam + channels_last"  # the compile's base: the trainer's default (runtime.channels_last)
         fns["compiled"], compile_first = compiled_steps(batch, VARIANTS[fastest], tmp)
         if fns["compiled"] is None:
             del fns["compiled"]
         step = interleaved(fns, ROUNDS)
-        gemm = gemm_gflops(step.pop("gemm"))
+        peaks = {"mm": gemm_gflops(step.pop("gemm")), "conv": conv_gflops(step.pop("conv peak"))}
+        gemm = max(peaks.values())
         laptop = [STEPS * BATCH / step.pop(k) for k in ("laptop", "laptop cl")]
         compiled = (step.pop("compiled", None), compile_first, fastest)
         best = min(step, key=step.get)
@@ -156,7 +158,7 @@ def run() -> list[Result]:
         convs = conv_profile(raw_steps(batch, **VARIANTS[best]))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    return (_results(step, best, pair, gemm, backbone, heads) + _compile_results(step, compiled)
+    return (_peak_results(peaks) + _results(step, best, pair, gemm, backbone, heads) + _compile_results(step, compiled)
             + _laptop_result(laptop, laptop_flops, gemm) + _conv_results(*convs, best))
 
 
@@ -175,7 +177,7 @@ def _laptop_result(rates: list[float], flops: float, gemm: float) -> list[Result
     (runtime.channels_last, on by default) is measured beside it."""
     note = (f"{flops / 1e9:.3f} GFLOP/sample; bev_multi {LAPTOP['backbone']} {LAPTOP['image_size'][0]}x"
             f"{LAPTOP['image_size'][1]}, batch {BATCH}, {torch.get_num_threads()} threads")
-    rows = [Result(f"laptop-profile planner, fused Adam{cl}: share of GEMM peak", 100 * r * flops / 1e9 / gemm, "%",
+    rows = [Result(f"laptop-profile planner, fused Adam{cl}: share of fp32 peak", 100 * r * flops / 1e9 / gemm, "%",
                    "", f"{r:.1f} samples/s = {r * flops / 1e9:.1f} GFLOP/s, {note}")
             for cl, r in zip(("", " + channels_last"), rates)]
     return rows + [Result("laptop-profile planner, channels_last / not", rates[1] / rates[0], "x", "", note)]
@@ -198,16 +200,25 @@ def _conv_results(forward: float, backward: float, total: float, best: str) -> l
                    note=f"2 = GEMM-bound (twice the FLOPs); {note}")]
 
 
+def _peak_results(peaks: dict) -> list[Result]:
+    """Both peak kernels and the limit, their higher: a share of MKL's sgemm alone can exceed 100 %
+    where oneDNN's kernels run faster (an AMD CPU with AVX-512)."""
+    note = f"{torch.get_num_threads()} threads"
+    return [Result("fp32 GEMM (2048^2 torch.mm, MKL)", peaks["mm"], "GFLOP/s", note=note),
+            Result("fp32 convolution (3x3, 512 channels, 16x16, batch 32, oneDNN)", peaks["conv"], "GFLOP/s",
+                   note=note),
+            Result("fp32 peak: the higher", max(peaks.values()), "GFLOP/s", note="the limit each share below is of")]
+
+
 def _results(step, best, pair, gemm, backbone, heads) -> list[Result]:
     flops = backbone + heads
     rate = {name: STEPS * BATCH / s for name, s in step.items()}
     note = f"resnet18 bev_multi {SIZE[0]}x{SIZE[1]}, batch {BATCH}, {torch.get_num_threads()} threads"
-    rows = [Result("fp32 GEMM peak (2048^2 torch.mm)", gemm, "GFLOP/s", note=f"{torch.get_num_threads()} threads"),
-            Result("training FLOPs per sample, backbone", backbone / 1e9, "GFLOP", note="forward + backward"),
+    rows = [Result("training FLOPs per sample, backbone", backbone / 1e9, "GFLOP", note="forward + backward"),
             Result("training FLOPs per sample, heads", heads / 1e9, "GFLOP", note="forward + backward")]
     for name, r in rate.items():
         share = 100 * r * flops / 1e9 / gemm
-        rows.append(Result(f"raw step, {name}: share of GEMM peak", share, "%", ">= 75" if name == best else "",
+        rows.append(Result(f"raw step, {name}: share of fp32 peak", share, "%", ">= 75" if name == best else "",
                            f"{r:.1f} samples/s = {r * flops / 1e9:.1f} GFLOP/s; {note}"))
     rows.append(Result(f"fastest step ({best}) / eager", rate[best] / rate["eager (today)"], "x", "", note))
     rows.append(Result("trainer / raw step", pair["raw"] / pair["trainer"], "ratio", ">= 0.95",

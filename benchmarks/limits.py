@@ -1,4 +1,9 @@
-"""Limits to measure against: this machine's fp32 GEMM peak and a planner's training FLOPs.
+"""Limits to measure against: this machine's fp32 peak and a planner's training FLOPs.
+
+The peak is the higher of two dense kernels: a large torch.mm (MKL's sgemm) and a large 3x3
+convolution (oneDNN's kernels, which the planner's convolutions run on). They can differ by
+2.5x: on an AMD EPYC with AVX-512 (2026-12-24) MKL's sgemm ran 190 GFLOP/s on 2 cores and
+oneDNN's convolution 500, so a share of the sgemm figure alone read 144 %.
 
 Both are measured in the same process as the step they judge, so the share of peak is a ratio
 within one run (machines and contention differ between runs, not within one).
@@ -13,6 +18,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 GEMM_N = 2048
+CONV = dict(batch=32, channels=512, side=16)  # 3x3, stride 1: 38.7 GFLOP a call, GEMM-bound in oneDNN
 
 
 def interleaved(variants: dict[str, Callable[[], object]], rounds: int) -> dict[str, float]:
@@ -36,6 +42,21 @@ def gemm_seconds(n: int = GEMM_N) -> Callable[[], None]:
 
 def gemm_gflops(seconds: float, n: int = GEMM_N) -> float:
     return 2 * n ** 3 / seconds / 1e9
+
+
+def conv_seconds(batch: int = CONV["batch"], channels: int = CONV["channels"],
+                 side: int = CONV["side"]) -> Callable[[], None]:
+    """A call of one channels_last fp32 3x3 convolution, `channels` in and out, on side x side maps."""
+    x = torch.randn(batch, channels, side, side).contiguous(memory_format=torch.channels_last)
+    w = torch.randn(channels, channels, 3, 3).contiguous(memory_format=torch.channels_last)
+    conv = lambda: torch.nn.functional.conv2d(x, w, padding=1)  # noqa: E731
+    conv()  # warm-up: oneDNN's kernel selection and JIT
+    return conv
+
+
+def conv_gflops(seconds: float, batch: int = CONV["batch"], channels: int = CONV["channels"],
+                side: int = CONV["side"]) -> float:
+    return 2 * batch * side * side * channels * channels * 9 / seconds / 1e9
 
 
 def training_flops(model, batch: dict) -> tuple[float, float]:
