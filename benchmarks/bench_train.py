@@ -22,8 +22,10 @@ import statistics
 import tempfile
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import torch
+import yaml
 
 from benchmarks.harness import Result
 from benchmarks.limits import conv_gflops, conv_seconds, gemm_gflops, gemm_seconds, interleaved, training_flops
@@ -34,12 +36,15 @@ from selfd.models import PlannerConfig, build_planner
 from selfd.train.augment import AugmentConfig
 from selfd.train.loop import Hook, TrainConfig, train
 from selfd.train.losses import LossConfig, planner_loss
+from selfd.world.presets import PRESETS
 
 # issue 12's reference model: resnet18 at 128x72 (the laptop profile's before it moved to resnet18_w16)
 SIZE, BATCH, STEPS, ROUNDS = (128, 72), 32, 3, 3
-LAPTOP_STEPS = 650 // BATCH  # steps per epoch of that profile (650 samples)
-LAPTOP = dict(backbone="resnet18_w16", image_size=(96, 54))  # today's laptop profile's planner
-RIG_JITTER = dict(zoom=0.34, shift=0.1)  # the laptop profile's rig_jitter: the trainer's augmentation pays it
+_PROFILE = yaml.safe_load((Path(__file__).parents[1] / "conf" / "profile" / "laptop.yaml").read_text())
+# steps per epoch of the laptop profile: its share of nS-Boston's training frames, 32 a batch
+LAPTOP_STEPS = round(_PROFILE["scale"] * PRESETS["nuscenes_boston"].paper_samples) // BATCH
+LAPTOP = dict(backbone=_PROFILE["backbone"], image_size=tuple(_PROFILE["image_size"]))  # its planner
+RIG_JITTER = dict(_PROFILE["rig_jitter"])  # its rig jitter: the trainer's augmentation pays it
 VARIANTS = {"eager (today)": dict(fused=False, channels_last=False),
             "fused Adam": dict(fused=True, channels_last=False),
             "fused Adam + channels_last": dict(fused=True, channels_last=True)}
