@@ -33,8 +33,9 @@ def _entry(cache: Cache, node: Node, end: float, wall_s: float, files: dict, thr
         (folder / name).parent.mkdir(parents=True, exist_ok=True)
         data = content if isinstance(content, bytes) else json.dumps(content).encode()
         (folder / name).write_bytes(data)
+    cpu = {"cpu": "Box CPU (AVX2)"} if threads == 2 else {}  # entries written before manifests had it
     (folder / MANIFEST).write_text(json.dumps({"created": _iso(end), "wall_s": wall_s, "host": "box",
-                                               "runtime": {"threads": threads}}))
+                                               "runtime": {"threads": threads}, **cpu}))
 
 
 def _store(source: str, split: str, labelled: int) -> dict:
@@ -138,10 +139,12 @@ def test_configs_command_and_git_tags(logged):
             assert tags[DIRTY_TAG] == str(dirty).lower()
 
 
-def test_the_threads_and_hosts_of_its_stages_are_tags(logged):
-    """CPU sums round by thread count: the run says with which its stages were computed."""
+def test_the_threads_hosts_and_cpus_of_its_stages_are_tags(logged):
+    """CPU sums round by thread count and kernels differ by CPU: the run says with which its
+    stages were computed (an entry without a recorded CPU counts as unknown)."""
     tags = _child(logged[0], "whatif").data.tags
     assert (tags["stage_threads"], tags["stage_hosts"]) == ("1,2", "box")
+    assert tags["stage_cpus"] == "Box CPU (AVX2),unknown"
 
 
 def test_the_whatif_figure_only_for_a_whatif_labeler(logged):

@@ -8,6 +8,7 @@ import pytest
 import yaml
 
 from test_sweep import SMOKE, runs, sweep
+from selfd.core.device import cpu_model
 from selfd.stages import Cache
 
 
@@ -29,6 +30,7 @@ def test_a_sweep_s_runs_read_back_as_a_user_expects(tmp_path, monkeypatch):
     walls = [cache.manifest(n.ref)["wall_s"] for n in result.logged[0][0].plan.nodes.values()]
     seconds = (child.info.end_time - child.info.start_time) / 1000
     assert seconds >= max(walls) and seconds >= 0.9 * sum(walls) - 1  # the stages ran one after another
+    assert child.data.tags["stage_cpus"] == cpu_model() != ""  # every stage computed here, on this CPU
     assert child.info.start_time >= parent.info.start_time - 1000
 
     inputs = {d.dataset.name: {t.key: t.value for t in d.tags}["mlflow.data.context"]

@@ -44,13 +44,16 @@ def stage_seconds(roles: dict, cache) -> dict[str, float]:
 
 
 def stage_runtime(nodes, cache) -> dict[str, str]:
-    """Tags `stage_threads` and `stage_hosts`: the torch threads and hosts the cell's stages were
-    computed with (their manifests). CPU sums round by thread count, so a stage key computed with
-    other threads gives other numbers; these tags say which runs share a setting."""
+    """Tags `stage_threads`, `stage_hosts` and `stage_cpus`: the torch threads, hosts and CPU models
+    the cell's stages were computed with (their manifests). CPU sums round by thread count and
+    kernels differ by CPU, so a stage key computed with other threads or on another CPU gives other
+    numbers; these tags say which runs share a setting."""
     manifests = [cache.manifest(n.ref) for n in nodes if cache.complete(n.ref)]
     threads = {str(m.get("runtime", {}).get("threads", "unknown")) for m in manifests}
     hosts = {m.get("host", "unknown") for m in manifests}
-    return {"stage_threads": ",".join(sorted(threads)), "stage_hosts": ",".join(sorted(hosts))}
+    cpus = {m.get("cpu", "unknown") for m in manifests}
+    return {"stage_threads": ",".join(sorted(threads)), "stage_hosts": ",".join(sorted(hosts)),
+            "stage_cpus": ",".join(sorted(cpus))}
 
 
 def _key(role: str) -> str:
