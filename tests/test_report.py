@@ -187,3 +187,13 @@ def test_setting_notes_state_the_recipes_departures_from_the_paper():
     assert departures(papers) == [] and departures(pd.DataFrame()) == []
     assert departures(ours.assign(**{"tags.stage.statistics": ["k"]})) == []         # no planner in the table
     assert len(departures(ours.assign(**{"tags.stage.evaluate.waymo": ["k"]}))) == 3
+
+
+def test_a_note_says_when_the_runs_stages_came_from_several_cpus():
+    from selfd.report.render import cpu_note, setting_notes
+    one = pd.DataFrame({"tags.stage_cpus": ["AMD EPYC (AVX512)", "AMD EPYC (AVX512),unknown", None]})
+    assert cpu_note(one) == "" and cpu_note(pd.DataFrame()) == ""  # one CPU, or none recorded
+    two = pd.DataFrame({"tags.stage_cpus": ["AMD EPYC (AVX512)", "Intel Xeon (AVX2),AMD EPYC (AVX512)"]})
+    note = cpu_note(two)
+    assert note.startswith("Stages computed on 2 CPU models: AMD EPYC (AVX512) (2 runs), Intel Xeon (AVX2) (1 run)")
+    assert note in setting_notes("laptop", "synthetic", two)

@@ -141,6 +141,8 @@ def setting_notes(profile: str, data: str, runs: pd.DataFrame,
                      f"({PAPER_SETTING}); these numbers must not be mistaken for the paper's.")
     if found := departures(runs):
         notes.append(f"Departures from the paper's recipe: {'; '.join(found)}.")
+    if cpus := cpu_note(runs):
+        notes.append(cpus)
     if data == "synthetic":
         notes.append("Data: the embedded synthetic world stands in for the real datasets "
                      "(its presets carry their names); these are not nuScenes/Argoverse/Waymo numbers.")
@@ -150,6 +152,23 @@ def setting_notes(profile: str, data: str, runs: pd.DataFrame,
     else:
         notes.append(f"Data family {data}: not the paper's datasets.")
     return notes
+
+
+def cpu_note(runs: pd.DataFrame) -> str:
+    """A warning where these runs' stages were computed on more than one CPU model (their tags
+    stage_cpus): the same stage key trains other weights on another CPU, so rows paired across
+    CPUs differ by that too. Runs exported before the tag existed are not counted."""
+    per_run = runs.get("tags.stage_cpus", pd.Series(dtype=str)).dropna().map(lambda v: set(str(v).split(",")))
+    counts: dict[str, int] = {}
+    for cpus in per_run:
+        for cpu in cpus - {"unknown", ""}:
+            counts[cpu] = counts.get(cpu, 0) + 1
+    if len(counts) < 2:
+        return ""
+    listed = ", ".join(f"{cpu} ({n} run{'s' * (n != 1)})" for cpu, n in sorted(counts.items()))
+    return (f"Stages computed on {len(counts)} CPU models: {listed}. The same stage key trains other "
+            "weights on another CPU (about one seed's spread: docs/ARCHITECTURE.md, the stage cache), "
+            "so rows paired across them carry that difference too.")
 
 
 def real_roots(runs: pd.DataFrame) -> str:
