@@ -30,19 +30,18 @@ import yaml
 from benchmarks.harness import Result
 from benchmarks.limits import conv_gflops, conv_seconds, gemm_gflops, gemm_seconds, interleaved, training_flops
 from selfd.data.dataset import SampleDataset
-from selfd.data.prepare import PrepareArgs, prepare
+from selfd.data.prepare import PrepareArgs, prepare, world_spec
 from selfd.data.store import Store
 from selfd.models import PlannerConfig, build_planner
 from selfd.train.augment import AugmentConfig
 from selfd.train.loop import Hook, TrainConfig, train
 from selfd.train.losses import LossConfig, planner_loss
-from selfd.world.presets import PRESETS
 
 # issue 12's reference model: resnet18 at 128x72 (the laptop profile's before it moved to resnet18_w16)
 SIZE, BATCH, STEPS, ROUNDS = (128, 72), 32, 3, 3
 _PROFILE = yaml.safe_load((Path(__file__).parents[1] / "conf" / "profile" / "laptop.yaml").read_text())
-# steps per epoch of the laptop profile: its share of nS-Boston's training frames, 32 a batch
-LAPTOP_STEPS = round(_PROFILE["scale"] * PRESETS["nuscenes_boston"].paper_samples) // BATCH
+# steps per epoch of the laptop profile: the nS-Boston training frames prepare renders at its scale
+LAPTOP_STEPS = world_spec(PrepareArgs(source="nuscenes_boston", out="", scale=_PROFILE["scale"])).samples // BATCH
 LAPTOP = dict(backbone=_PROFILE["backbone"], image_size=tuple(_PROFILE["image_size"]))  # its planner
 RIG_JITTER = dict(_PROFILE["rig_jitter"])  # its rig jitter: the trainer's augmentation pays it
 VARIANTS = {"eager (today)": dict(fused=False, channels_last=False),
@@ -151,7 +150,7 @@ def run() -> list[Result]:
             del fns["compiled"]
         step = interleaved(fns, ROUNDS)
         peaks = {"mm": gemm_gflops(step.pop("gemm")), "conv": conv_gflops(step.pop("conv peak"))}
-        gemm = max(peaks.values())
+        peak = max(peaks.values())
         laptop = [STEPS * BATCH / step.pop(k) for k in ("laptop", "laptop cl")]
         compiled = (step.pop("compiled", None), compile_first, fastest)
         best = min(step, key=step.get)
@@ -163,8 +162,9 @@ def run() -> list[Result]:
         convs = conv_profile(raw_steps(batch, **VARIANTS[best]))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    return (_peak_results(peaks) + _results(step, best, pair, gemm, backbone, heads) + _compile_results(step, compiled)
-            + _laptop_result(laptop, laptop_flops, gemm) + _conv_results(*convs, best))
+    return (_peak_results(peaks) + _results(step, best, pair, peak, backbone, heads)
+            + _compile_results(step, compiled) + _laptop_result(laptop, laptop_flops, peak)
+            + _conv_results(*convs, best))
 
 
 def _compile_results(step: dict, compiled: tuple) -> list[Result]:
@@ -176,13 +176,13 @@ def _compile_results(step: dict, compiled: tuple) -> list[Result]:
             Result("torch.compile first call (cold compile + 3 steps)", first, "s", note=note)]
 
 
-def _laptop_result(rates: list[float], flops: float, gemm: float) -> list[Result]:
+def _laptop_result(rates: list[float], flops: float, peak: float) -> list[Result]:
     """The planner the science trains: narrow convolutions and the heads' transposed ones are
     far from GEMM-bound, which is what a laptop table's training time is made of; channels_last
     (runtime.channels_last, on by default) is measured beside it."""
     note = (f"{flops / 1e9:.3f} GFLOP/sample; bev_multi {LAPTOP['backbone']} {LAPTOP['image_size'][0]}x"
             f"{LAPTOP['image_size'][1]}, batch {BATCH}, {torch.get_num_threads()} threads")
-    rows = [Result(f"laptop-profile planner, fused Adam{cl}: share of fp32 peak", 100 * r * flops / 1e9 / gemm, "%",
+    rows = [Result(f"laptop-profile planner, fused Adam{cl}: share of fp32 peak", 100 * r * flops / 1e9 / peak, "%",
                    "", f"{r:.1f} samples/s = {r * flops / 1e9:.1f} GFLOP/s, {note}")
             for cl, r in zip(("", " + channels_last"), rates)]
     return rows + [Result("laptop-profile planner, channels_last / not", rates[1] / rates[0], "x", "", note)]
@@ -215,14 +215,14 @@ def _peak_results(peaks: dict) -> list[Result]:
             Result("fp32 peak: the higher", max(peaks.values()), "GFLOP/s", note="the limit each share below is of")]
 
 
-def _results(step, best, pair, gemm, backbone, heads) -> list[Result]:
+def _results(step, best, pair, peak, backbone, heads) -> list[Result]:
     flops = backbone + heads
     rate = {name: STEPS * BATCH / s for name, s in step.items()}
     note = f"resnet18 bev_multi {SIZE[0]}x{SIZE[1]}, batch {BATCH}, {torch.get_num_threads()} threads"
     rows = [Result("training FLOPs per sample, backbone", backbone / 1e9, "GFLOP", note="forward + backward"),
             Result("training FLOPs per sample, heads", heads / 1e9, "GFLOP", note="forward + backward")]
     for name, r in rate.items():
-        share = 100 * r * flops / 1e9 / gemm
+        share = 100 * r * flops / 1e9 / peak
         rows.append(Result(f"raw step, {name}: share of fp32 peak", share, "%", ">= 75" if name == best else "",
                            f"{r:.1f} samples/s = {r * flops / 1e9:.1f} GFLOP/s; {note}"))
     rows.append(Result(f"fastest step ({best}) / eager", rate[best] / rate["eager (today)"], "x", "", note))

@@ -91,7 +91,8 @@ def _write_manifest(folder: Path, node: Node, stage: Stage, ctx: StageContext, w
         "stage": node.stage, "key": node.key, "version": stage.version, "label": node.label,
         "config": node.config, "inputs": node.inputs, "digest": stage.digest(folder),
         "runtime": _runtime(ctx), "wall_s": round(wall_s, 3), "host": socket.gethostname(),
-        "cpu": cpu_model(), "pid": os.getpid(), "created": datetime.now(timezone.utc).isoformat(timespec="seconds")})
+        "cpu": cpu_model(), "pid": os.getpid(),
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds")})
 
 
 def recorded_runtime(manifest: dict) -> StageContext:
