@@ -10,9 +10,10 @@ variant's raw step; its epoch end (sums, last.pt) is timed apart, as a share of 
 torch.compile (inductor) of the fastest variant's model runs beside them, its first step (the
 compile) timed apart; it is not a training option: on this CPU the compile takes about a minute
 and the compiled step was no faster than eager (2026-12-17).
-Where the rest of the peak goes: torch's profiler over one call of the fastest step gives the
-convolutions' share of its time and the time of their backward over their forward (the backward
-does twice the forward's FLOPs, so 2 is the GEMM-bound ideal; oneDNN's weight gradients run slower).
+Where the rest of the peak goes: the step's convolutions alone (benchmarks/limits.py), interleaved
+with the fastest step, give their share of its time, the time of their backward over their forward
+(the backward does twice the forward's FLOPs, so 2 is the GEMM-bound ideal) and the model's ceiling:
+the share of peak the step would reach if everything but its convolutions took no time.
 """
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ import torch
 import yaml
 
 from benchmarks.harness import Result
-from benchmarks.limits import conv_gflops, conv_seconds, gemm_gflops, gemm_seconds, interleaved, training_flops
+from benchmarks.limits import (conv_gflops, conv_seconds, convolutions_alone, gemm_gflops, gemm_seconds, interleaved,
+                               training_flops)
 from selfd.data.dataset import SampleDataset
 from selfd.data.prepare import PrepareArgs, prepare, world_spec
 from selfd.data.store import Store
@@ -155,16 +157,17 @@ def run() -> list[Result]:
         compiled = (step.pop("compiled", None), compile_first, fastest)
         best = min(step, key=step.get)
         ends: list[float] = []
+        conv_forward, convs, conv_flops = _convolutions(batch, VARIANTS[best]["channels_last"])
         fns = {"raw": raw_steps(batch, **VARIANTS[best]),
-               "trainer": trainer_steps(dataset, tmp, VARIANTS[best]["channels_last"], ends)}
+               "trainer": trainer_steps(dataset, tmp, VARIANTS[best]["channels_last"], ends),
+               "convs": convs, "conv forward": conv_forward}
         pair = interleaved(fns, ROUNDS)
         pair["epoch end"] = statistics.median(ends)
-        convs = conv_profile(raw_steps(batch, **VARIANTS[best]))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return (_peak_results(peaks) + _results(step, best, pair, peak, backbone, heads)
             + _compile_results(step, compiled) + _laptop_result(laptop, laptop_flops, peak)
-            + _conv_results(*convs, best))
+            + _conv_results(pair, conv_flops, backbone + heads, peak, best))
 
 
 def _compile_results(step: dict, compiled: tuple) -> list[Result]:
@@ -188,21 +191,29 @@ def _laptop_result(rates: list[float], flops: float, peak: float) -> list[Result
     return rows + [Result("laptop-profile planner, channels_last / not", rates[1] / rates[0], "x", "", note)]
 
 
-def conv_profile(call) -> tuple[float, float, float]:
-    """(convolution forward, convolution backward, all) self CPU seconds of one call."""
-    from torch.profiler import ProfilerActivity, profile
-    with profile(activities=[ProfilerActivity.CPU]) as prof:
-        call()
-    times = {e.key: e.self_cpu_time_total / 1e6 for e in prof.key_averages()}
-    return (times.get("aten::mkldnn_convolution", 0.0), times.get("aten::convolution_backward", 0.0),
-            sum(times.values()))
+def _convolutions(batch: dict, channels_last: bool):
+    """The convolutions of STEPS steps alone: (forward call, forward + backward call, its FLOPs a sample)."""
+    net = model(channels_last)
+    image = batch["image"].contiguous(memory_format=torch.channels_last) if channels_last else batch["image"]
+    forward, both, flops = convolutions_alone(net, image, batch["speed"], batch["command"])
+
+    def repeat(call):
+        return lambda: [call() for _ in range(STEPS)]
+    return repeat(forward), repeat(both), flops / BATCH
 
 
-def _conv_results(forward: float, backward: float, total: float, best: str) -> list[Result]:
-    note = f"{best}, torch profiler, self CPU time of one call of {STEPS} steps"
-    return [Result("convolutions' share of the step", 100 * (forward + backward) / total, "%", note=note),
-            Result("convolution backward / forward time", backward / max(forward, 1e-9), "x",
-                   note=f"2 = GEMM-bound (twice the FLOPs); {note}")]
+def _conv_results(pair: dict, conv_flops: float, flops: float, peak: float, best: str) -> list[Result]:
+    """The convolutions' share of the step, their backward / forward, and the ceiling: the step's
+    FLOPs over its convolutions' time alone (they do all but a sliver of its FLOPs, shown here)."""
+    note = f"{best}, its convolutions replayed alone (shapes and layouts of its forward), interleaved with it"
+    backward = pair["convs"] - pair["conv forward"]
+    ceiling = 100 * STEPS * BATCH * flops / pair["convs"] / 1e9 / peak
+    return [Result("convolutions' share of the step", 100 * pair["convs"] / pair["raw"], "%", note=note),
+            Result("convolution backward / forward time", backward / pair["conv forward"], "x",
+                   note=f"2 = GEMM-bound (twice the FLOPs); {note}"),
+            Result("ceiling: the step with all but its convolutions free, share of fp32 peak", ceiling, "%", note=(
+                f"the most any change outside the convolutions can reach; they do {100 * conv_flops / flops:.1f} % "
+                f"of its FLOPs; {note}"))]
 
 
 def _peak_results(peaks: dict) -> list[Result]:

@@ -7,6 +7,10 @@ oneDNN's convolution 500, so a share of the sgemm figure alone read 144 %.
 
 Both are measured in the same process as the step they judge, so the share of peak is a ratio
 within one run (machines and contention differ between runs, not within one).
+
+A model's own ceiling: its convolutions alone, replayed on inputs of the shapes and layouts its
+forward gave them. No change to the rest of a step (normalisation, activations, the optimiser)
+can take the step's share of peak past theirs.
 """
 from __future__ import annotations
 
@@ -57,6 +61,36 @@ def conv_seconds(batch: int = CONV["batch"], channels: int = CONV["channels"],
 def conv_gflops(seconds: float, batch: int = CONV["batch"], channels: int = CONV["channels"],
                 side: int = CONV["side"]) -> float:
     return 2 * batch * side * side * channels * channels * 9 / seconds / 1e9
+
+
+def convolutions_alone(net: torch.nn.Module, *args) -> tuple[Callable[[], None], Callable[[], None], int]:
+    """(forward, forward + backward, the latter's FLOPs) of every Conv2d and ConvTranspose2d that
+    `net(*args)` runs, each on a copy of the input it got there (shape, layout, and whether it
+    needed a gradient) and a random output gradient; weight gradients are cleared before each call
+    so they are written, as after a step's zero_grad, not accumulated."""
+    seen = []
+    hooks = [m.register_forward_hook(lambda m, a, out: seen.append((m, a[0].detach().clone(), a[0].requires_grad)))
+             for m in net.modules() if isinstance(m, (torch.nn.Conv2d, torch.nn.ConvTranspose2d))]
+    try:
+        net(*args)
+    finally:
+        for h in hooks:
+            h.remove()
+    convs = [(m, x.requires_grad_(grad)) for m, x, grad in seen]
+    grads = [torch.randn_like(m(x)) for m, x in convs]
+
+    def forward() -> None:
+        for m, x in convs:
+            m(x)
+
+    def both() -> None:
+        net.zero_grad(set_to_none=True)
+        for (m, x), g in zip(convs, grads):
+            x.grad = None
+            m(x).backward(g)
+    with FlopCounterMode(display=False) as counter:
+        both()
+    return forward, both, counter.get_total_flops()
 
 
 def training_flops(model, batch: dict) -> tuple[float, float]:
