@@ -13,12 +13,19 @@ HERE = Path(__file__).parent
 OUT = HERE.parent / "reports" / "performance.md"
 
 
+def _git(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["git", *args], capture_output=True, text=True, cwd=HERE.parent)
+
+
 def _commit() -> str:
+    """HEAD, with ' + uncommitted changes' where code differs from it (reports/ aside: a run
+    rewrites performance.md), so a figure is never credited to a commit that did not make it."""
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, cwd=HERE, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
+        head = _git("rev-parse", "--short", "HEAD")
+        dirty = _git("diff", "--quiet", "HEAD", "--", ".", ":(exclude)reports").returncode == 1
+    except OSError:
         return "unknown"
+    return "unknown" if head.returncode else head.stdout.strip() + (" + uncommitted changes" if dirty else "")
 
 
 def _sharing(start: float) -> str:

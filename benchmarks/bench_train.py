@@ -40,7 +40,7 @@ from selfd.train.loop import Hook, TrainConfig, train
 from selfd.train.losses import LossConfig, planner_loss
 
 # issue 12's reference model: resnet18 at 128x72 (the laptop profile's before it moved to resnet18_w16)
-SIZE, BATCH, STEPS, ROUNDS = (128, 72), 32, 3, 3
+SIZE, BATCH, STEPS, ROUNDS = (128, 72), 32, 3, 5  # 5 rounds: with 3, the host's drift read trainer/raw 1.085
 _PROFILE = yaml.safe_load((Path(__file__).parents[1] / "conf" / "profile" / "laptop.yaml").read_text())
 # steps per epoch of the laptop profile: the nS-Boston training frames prepare renders at its scale
 LAPTOP_STEPS = world_spec(PrepareArgs(source="nuscenes_boston", out="", scale=_PROFILE["scale"])).samples // BATCH
