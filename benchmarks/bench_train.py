@@ -57,12 +57,16 @@ def model(channels_last: bool = False, backbone: str = "resnet18", image_size=SI
     return net.to(memory_format=torch.channels_last) if channels_last else net
 
 
+def _image(batch: dict, channels_last: bool) -> torch.Tensor:
+    return batch["image"].contiguous(memory_format=torch.channels_last) if channels_last else batch["image"]
+
+
 def raw_steps(batch: dict, fused: bool, channels_last: bool, compile: bool = False, **planner):
     """A call of STEPS forward + loss + backward + Adam steps on one batch already in memory
     (through torch.compile where `compile`); made with one warm-up call."""
     net = model(channels_last, **planner)
     opt = torch.optim.Adam(net.parameters(), 1e-3, fused=fused)
-    image = batch["image"].contiguous(memory_format=torch.channels_last) if channels_last else batch["image"]
+    image = _image(batch, channels_last)
     forward = torch.compile(net) if compile else net
 
     def run() -> None:
@@ -194,7 +198,7 @@ def _laptop_result(rates: list[float], flops: float, peak: float) -> list[Result
 def _convolutions(batch: dict, channels_last: bool):
     """The convolutions of STEPS steps alone: (forward call, forward + backward call, its FLOPs a sample)."""
     net = model(channels_last)
-    image = batch["image"].contiguous(memory_format=torch.channels_last) if channels_last else batch["image"]
+    image = _image(batch, channels_last)
     forward, both, flops = convolutions_alone(net, image, batch["speed"], batch["command"])
 
     def repeat(call):

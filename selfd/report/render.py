@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections import Counter
 from dataclasses import dataclass
 from typing import Callable
 
@@ -158,11 +159,8 @@ def cpu_note(runs: pd.DataFrame) -> str:
     """A warning where these runs' stages were computed on more than one CPU model (their tags
     stage_cpus): the same stage key trains other weights on another CPU, so rows paired across
     CPUs differ by that too. Runs exported before the tag existed are not counted."""
-    per_run = runs.get("tags.stage_cpus", pd.Series(dtype=str)).dropna().map(lambda v: set(str(v).split(",")))
-    counts: dict[str, int] = {}
-    for cpus in per_run:
-        for cpu in cpus - {"unknown", ""}:
-            counts[cpu] = counts.get(cpu, 0) + 1
+    per_run = runs.get("tags.stage_cpus", pd.Series(dtype=str)).dropna()
+    counts = Counter(cpu for v in per_run for cpu in set(str(v).split(",")) - {"unknown", ""})
     if len(counts) < 2:
         return ""
     listed = ", ".join(f"{cpu} ({n} run{'s' * (n != 1)})" for cpu, n in sorted(counts.items()))
