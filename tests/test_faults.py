@@ -31,14 +31,32 @@ def sweep_lines(run_cli, args: list[str]) -> tuple[int, list[str], str]:
     (["train.epochs=1.5"], "error: train.epochs=1.5: expected an integer (TrainConfig.epochs)"),
     (["train.augment.enabled=maybe"], "error: train.augment.enabled='maybe': expected true or false "
                                       "(AugmentConfig.enabled)"),
-    (["profile.image_size=[48,x]"], "error: model.image_size=[48, 'x']: expected a list of integers "
-                                    "(PlannerConfig.image_size)"),
+    (["profile.image_size=[48,x]"], "error: profile.image_size=[48, 'x']: expected a list of integers >= 32 "
+                                    "(ProfileOptions.image_size)"),
+    # the groups no stage dataclass types: their declared types, ranges and choices (selfd/sweep/schema.py)
+    (["data.seed=abc"], "error: data.seed='abc': expected an integer >= 0 (DataOptions.seed)"),
+    (["labeler.queries=many"], "error: labeler.queries='many': expected an integer >= 1 (LabelerOptions.queries)"),
+    (["labeler.name=oracle"], "error: labeler.name='oracle': expected one of no_whatif, vo, "
+                              "whatif_prior, whatif_uniform (LabelerOptions.name)"),
+    (["runtime.threads=two"], "error: runtime.threads='two': expected an integer >= 1 or null (RuntimeOptions.threads)"),
+    (["runtime.device=tpu"], "error: runtime.device='tpu': expected one of auto, cpu, cuda (RuntimeOptions.device)"),
+    (["executor=processes", "executor.workers=-1"], "error: executor.workers=-1: expected an integer >= 1 "
+                                                    "(ExecutorOptions.workers)"),
+    (["profile.closed_loop.routes=x"], "error: profile.closed_loop.routes='x': expected an integer >= 1 "
+                                       "(ClosedLoopScale.routes)"),
+    (["profile.closed_loop.episode.timeout_speed=fast"], "error: profile.closed_loop.episode.timeout_speed='fast': "
+                                                         "expected a number (ClosedLoopConfig.timeout_speed)"),
+    (["profile.lr_schedule=linear"], "error: profile.lr_schedule='linear': expected one of constant, cosine "
+                                     "(ProfileOptions.lr_schedule)"),
+    (["profile.samples.train=0"], "error: profile.samples={'train': 0, 'val': 8}: expected a mapping of names to "
+                                  "integers >= 1 or null (ProfileOptions.samples)"),
+    (["selfd.iterations=0"], "error: selfd.iterations=0: expected an integer >= 1 (SelfdOptions.iterations)"),
 ])
 def test_bad_counts_and_typed_options_are_one_line_before_mlflow(args, message, tmp_path, monkeypatch, run_cli):
     monkeypatch.chdir(tmp_path)
     code, err, _ = sweep_lines(run_cli, [*ONE_CELL, *args])
     assert (code, err) == (2, [message])
-    assert not (tmp_path / "cache").exists() and not (tmp_path / "mlflow.db").exists()
+    assert not [p.name for p in tmp_path.iterdir()]  # no cache, mlflow.db or Hydra outputs/
 
 
 def test_garbage_database_is_one_line_naming_it(tmp_path, monkeypatch, run_cli):

@@ -45,7 +45,7 @@ def count(cache: Cache, event: str, stage: str | None = None) -> int:
 
 
 def no_half_entries(cache: Cache) -> None:
-    for stage_dir in (p for p in cache.root.iterdir() if p.is_dir() and p.name != "submitit"):
+    for stage_dir in (p for p in cache.root.iterdir() if p.is_dir() and p.name not in ("submitit", ".locks")):
         assert not list(stage_dir.glob(".tmp-*")), f"temp dirs left in {stage_dir}"
         for entry in (p for p in stage_dir.iterdir() if p.is_dir()):
             assert (entry / "manifest.json").is_file(), f"{entry} has no manifest"

@@ -16,7 +16,6 @@ stays for its key's next attempt (`selfd-cache gc` removes it once no table refe
 from __future__ import annotations
 
 import dataclasses
-import fcntl
 import json
 import os
 import shutil
@@ -30,28 +29,12 @@ import torch
 
 from selfd.core.device import cpu_model
 from selfd.errors import SelfdError
+from selfd.process import locked
 from selfd.stages.registry import MANIFEST, STAGES, Node, Stage, StageContext, get_stage
 
 LOG = "stage_log.jsonl"
 OWNER = ".owner.json"  # in a temp dir: the process computing it
 TMP = ".tmp-"
-
-
-@contextmanager
-def _locked(path: Path, wait: bool = True):
-    """Hold the exclusive lock on `path`; yields False at once (no wait) when another holds it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as f:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))  # waits while another computes
-            held = True
-        except BlockingIOError:
-            held = False
-        try:
-            yield held
-        finally:
-            if held:
-                fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def lock_path(entry: Path) -> Path:
@@ -140,7 +123,7 @@ class Cache:
     def ensure(self, node: Node, ctx: StageContext) -> bool:
         """Compute `node` unless its entry is complete; True when it was a cache hit."""
         if not self.complete(node.ref):
-            with _locked(self.path(node.ref).with_name(f"{node.key}.lock")):
+            with locked(self.path(node.ref).with_name(f"{node.key}.lock")):
                 if not self.complete(node.ref):  # another worker may have finished it meanwhile
                     self._compute(node, ctx)
                     return False
@@ -167,7 +150,7 @@ class Cache:
         """Remove an entry or temp dir: "removed" (or would be, dry_run); "busy" when a live worker
         holds its key's lock; "resume" when keep_resume and it is a resumable stage's temp dir
         holding resume state."""
-        with _locked(lock_path(path), wait=False) as free:
+        with locked(lock_path(path), wait=False) as free:
             if not free:
                 return "busy"
             if keep_resume and get_stage(path.parent.name).resumable and holds_work(path):

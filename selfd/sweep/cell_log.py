@@ -9,12 +9,16 @@ from pathlib import Path
 
 from selfd.errors import SelfdError
 from selfd.labelers.registry import get_labeler
+from selfd.process import locked
 from selfd.stages import METRICS, Cache, Node
 from selfd.stages.evaluate import SCENES
 from selfd.stages.label import FIGURE
 from selfd.sweep.cells import Cell
 from selfd.sweep.executors import describe
 from selfd.tracking.details import cell_curves, cell_datasets, cell_span, stage_runtime, stage_seconds
+
+
+CELL_LOCKS = ".locks/cells"  # under the cache root: one lock per cell key, taken to log it
 
 
 class CellFailed(SelfdError):
@@ -75,10 +79,23 @@ def sweep_config(cells: list[Cell]) -> dict:
     return shared | {"cells": {c.run_name: c.key for c in cells}}
 
 
-def log_cell(tracker, parent: str, cell: Cell, cache: Cache, error: str | None, since: float = 0.0) -> dict:
+def log_cell(tracker, parent: str, cell: Cell, cache: Cache, error: str | None,
+             since: float = 0.0) -> dict | None:
     """One child run (params: the cell config): FINISHED with its metrics, or FAILED with `error`.
-    Its span is that of its stages computed since `since`; it holds their training curves, the
-    datasets they read and the resolved config."""
+    Sweeps started together on one store may all reach a cell: under its lock in the cache the
+    first logs it and the others find it FINISHED (None: not logged again), so each cell is
+    FINISHED once."""
+    if error:
+        return _log_cell(tracker, parent, cell, cache, error, since)
+    with locked(cache.root / CELL_LOCKS / f"{cell.key}.lock"):
+        if tracker.finished_cell(cell.key):
+            return None
+        return _log_cell(tracker, parent, cell, cache, error, since)
+
+
+def _log_cell(tracker, parent: str, cell: Cell, cache: Cache, error: str | None, since: float) -> dict:
+    """The child run: its span is that of its stages computed since `since`; it holds their
+    training curves, the datasets they read and the resolved config."""
     metrics, nodes = {}, cell.plan.nodes
     try:
         with tracker.cell(parent, cell.run_name, cell.identity, cell_tags(cell),
@@ -122,6 +139,7 @@ class CellLogger:
             trackers[table].run(parent).log_config(sweep_config([c for c in cells if c.table == table]))
         self.logged: list[tuple[Cell, dict]] = []  # FINISHED cells with their metrics
         self.failed: list[str] = []  # "<table> <run name>: <error>"
+        self.skipped = 0  # cells another sweep on the store FINISHED meanwhile
 
     def __call__(self, node: Node, hit: bool, error: Exception | None) -> None:
         for cell in self.readers.get(node.ref, []):
@@ -136,5 +154,7 @@ class CellLogger:
                                self.since)
             if message:
                 self.failed.append(f"{cell.table} {cell.run_name}: {message}")
+            elif metrics is None:
+                self.skipped += 1
             else:
                 self.logged.append((cell, metrics))

@@ -10,6 +10,7 @@ import typing
 from selfd.models.planner import PlannerConfig
 from selfd.stages.evaluate import IMAGES as EVAL_IMAGES
 from selfd.sweep.config import ConfigError
+from selfd.sweep.schema import GROUPS
 from selfd.train.fixmatch import FixMatchConfig
 from selfd.train.loop import TrainConfig
 from selfd.train.losses import LossConfig
@@ -38,8 +39,15 @@ def _union(hint) -> bool:
 def fits(value, hint) -> bool:
     """Whether `value` (plain config data) can be the field of type `hint`; types the checks
     here do not know (a Camera) are left to the stage."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
     if _union(hint):
-        return any(fits(value, a) for a in typing.get_args(hint))
+        return any(fits(value, a) for a in args)
+    if origin is typing.Annotated:  # a base type and its bounds or registry (selfd/sweep/schema.py)
+        return fits(value, args[0]) and all(c.ok(value) for c in hint.__metadata__)
+    if origin is typing.Literal:
+        return not isinstance(value, bool) and value in args
+    if origin is dict:
+        return isinstance(value, dict) and all(fits(v, args[1]) for v in value.values())
     if typing.get_origin(hint) is tuple:
         args = [a for a in typing.get_args(hint) if a is not Ellipsis]
         return isinstance(value, (list, tuple)) and all(fits(v, args[min(i, len(args) - 1)])
@@ -53,20 +61,39 @@ def fits(value, hint) -> bool:
     return isinstance(value, dict) if dataclasses.is_dataclass(hint) else True
 
 
+_PLURALS = {int: "integers", float: "numbers", str: "strings", dict: "mappings"}
+
+
+def _plural(hint) -> str:
+    """"integers >= 1" for a list's or mapping's values."""
+    if typing.get_origin(hint) is typing.Annotated:
+        return " ".join([_plural(typing.get_args(hint)[0])] + [c.text() for c in hint.__metadata__])
+    return _PLURALS.get(hint) or f"({type_name(hint)})"
+
+
 def type_name(hint) -> str:
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
     if _union(hint):
-        return " or ".join(type_name(a) for a in typing.get_args(hint))
-    if typing.get_origin(hint) is tuple:
-        return f"a list of {type_name(typing.get_args(hint)[0]).removeprefix('an ').removeprefix('a ')}s"
+        return " or ".join(type_name(a) for a in args)
+    if origin is typing.Annotated:
+        texts = [c.text() for c in hint.__metadata__]
+        return " ".join(texts if hint.__metadata__[0].whole else [type_name(args[0]), *texts])
+    if origin is typing.Literal:
+        return "one of " + ", ".join(map(str, args))
+    if origin is tuple:
+        return f"a list of {_plural(args[0])}"
+    if origin is dict:
+        return f"a mapping of names to {_plural(args[1])}"
     return _NAMES.get(hint, getattr(hint, "__name__", str(hint)))
 
 
 def _check(values: dict, cls, prefix: str) -> None:
-    hints = typing.get_type_hints(cls)
+    hints = typing.get_type_hints(cls, include_extras=True)
     for field in dataclasses.fields(cls):
         if field.name not in values:
             continue
-        value, hint, key = values[field.name], hints[field.name], f"{prefix}.{field.name}"
+        value, hint = values[field.name], hints[field.name]
+        key = f"{prefix}.{field.name}" if prefix else field.name
         if not fits(value, hint):
             raise ConfigError(f"{key}={value!r}: expected {type_name(hint)} ({cls.__name__}.{field.name})")
         if dataclasses.is_dataclass(hint) and isinstance(value, dict):
@@ -78,6 +105,8 @@ def check_options(cfg: dict) -> None:
     check_counts(cfg)
     if cfg.get("eval_image", "real") not in EVAL_IMAGES:
         raise ConfigError(f"eval_image={cfg['eval_image']!r}: expected one of {', '.join(EVAL_IMAGES)}")
+    for section, cls in GROUPS.items():  # profile first: the groups interpolate its values
+        _check(cfg.get(section) or {} if section else cfg, cls, section)
     for section, classes in SECTIONS.items():
         for cls in classes:
             _check(cfg.get(section) or {}, cls, section)

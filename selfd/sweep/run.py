@@ -207,5 +207,6 @@ def run_sweep(cells: list[Cell], settings: Settings, tracker_factory: Callable |
             for t in tables:
                 trackers[t].end_sweep(parents[t], status=status)
         result.logged, result.failed = logger.logged, logger.failed
+        result.skipped += logger.skipped  # FINISHED meanwhile by a sweep started beside this one
     result.wall_s = time.perf_counter() - start
     return result

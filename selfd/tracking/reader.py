@@ -82,6 +82,8 @@ def table_names(uri: str) -> list[str]:
         return []
     try:
         found = _client(uri).search_experiments()
+    except SelfdError:  # a tracking server that is down or refuses: its own line
+        raise
     except Exception as exc:  # MlflowException: an unreadable or out-of-date database
         raise _unreadable(uri, exc) from exc
     return sorted(e.name[len(EXPERIMENT_PREFIX):] for e in found if e.name.startswith(EXPERIMENT_PREFIX))

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from selfd.errors import SelfdError
-from selfd.process import pid_alive
+from selfd.process import locked, pid_alive
 from selfd.tracking.params import MAX_TAG_VALUE, clean_tags, clip, command_line, flatten_params, git_state
 
 DEFAULT_URI = "sqlite:///mlflow.db"
@@ -33,8 +33,9 @@ DIRTY_TAG, COMMAND_TAG = "selfd.git_dirty", "selfd.command"
 CONFIG_FILE = "config.yaml"
 _PROCESS = uuid.uuid4().hex
 _BATCH = 100  # MLflow's limit on params (and tags) per log_batch call
-_LOCK_RETRIES = 5
+BUSY_WAIT_S = 120.0  # how long a write waits for a database other processes keep busy
 _SQLITE_HEADER = b"SQLite format 3\x00"
+_opened: set[str] = set()  # sqlite stores whose schema this process has seen created
 
 
 class TrackingError(SelfdError):
@@ -63,6 +64,9 @@ def store_error(uri: str, exc: Exception) -> TrackingError:
 
 def check_database(uri: str) -> None:
     """A `sqlite:///` database that cannot work, in one line before MLflow retries it for minutes."""
+    if uri.startswith(("http://", "https://")):  # a tracking server: it answers, in one line if not
+        from selfd.tracking.server import check_server
+        return check_server(uri)
     db = sqlite_path(uri)
     if db is None:
         return
@@ -92,20 +96,38 @@ def _client(uri: str):
     os.environ.setdefault("MLFLOW_SQLALCHEMYSTORE_POOLCLASS", "NullPool")
     os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")  # a benchmark suite phones no one
     logging.getLogger("mlflow.store.db.utils").setLevel(logging.WARNING)  # one line per worker
+    if uri.startswith(("http://", "https://")):  # a tracking server: probed once per process
+        check_database(uri)
     from mlflow.tracking import MlflowClient
-    return MlflowClient(tracking_uri=uri)
+    if (db := sqlite_path(uri)) is None or uri in _opened:
+        return MlflowClient(tracking_uri=uri)
+    # MLflow creates (or migrates) the schema when a process first opens the store: sweeps started
+    # together would race to create its tables ("table ... already exists", "duplicate column"),
+    # so one process at a time opens it, under a lock beside the database
+    with locked(db.with_name(db.name + ".lock")), _store(uri):
+        client = MlflowClient(tracking_uri=uri)
+        client.search_experiments(max_results=1)
+    _opened.add(uri)
+    return client
 
 
 def _retry(uri: str, call, *args, **kwargs):
-    """Run a write; on SQLite's `database is locked` wait a little and try again."""
-    for attempt in range(_LOCK_RETRIES):
+    """Run a write; on SQLite's `database is locked` (another sweep writing: each try already
+    waits SQLite's own 5 s) wait a little and try again, for BUSY_WAIT_S in all."""
+    start, pause = time.monotonic(), 0.2
+    while True:
         try:
             with _store(uri):
                 return call(*args, **kwargs)
         except TrackingError as exc:  # MlflowException wraps the OperationalError
-            if "database is locked" not in str(exc) or attempt == _LOCK_RETRIES - 1:
+            waited = time.monotonic() - start
+            if "database is locked" not in str(exc):
                 raise
-            time.sleep(0.2 * 2 ** attempt)
+            if waited + pause > BUSY_WAIT_S:
+                raise TrackingError(f"{sqlite_path(uri) or uri}: database is locked: other processes kept it "
+                                    f"busy for {waited:.0f} s (selfd waits up to {BUSY_WAIT_S:g} s)") from exc
+            time.sleep(pause)
+            pause = min(2 * pause, 5.0)
 
 
 @contextlib.contextmanager
