@@ -140,6 +140,27 @@ def test_ctrl_c_early_is_one_line(delay, tmp_path):
     assert "Traceback" not in err and lines.count("interrupted") == 1
 
 
+def test_ctrl_c_mid_stage_with_worker_processes_is_one_line(tmp_path):
+    """A terminal's Ctrl-C reaches the whole process group while two spawned workers train: the
+    parent ends them and says `interrupted`; no worker's traceback, no "leaked semaphore" warning."""
+    from test_sweep import _wait_for, count
+
+    from selfd.stages import Cache
+    argv = ["+table=architecture", "profile=smoke", "runtime.threads=1", "rows=[bev_none,bev_speed]",
+            "targets=[nuscenes_singapore]", "train.epochs=50", "executor=processes", "executor.workers=2",
+            f"cache_dir={tmp_path}/cache", f"tracking_uri=sqlite:///{tmp_path}/mlflow.db", f"hydra.run.dir={tmp_path}/out"]
+    child = subprocess.Popen([sys.executable, "-c", CHILD, *argv], stderr=subprocess.PIPE, stdout=subprocess.PIPE,
+                             text=True, start_new_session=True)
+    cache = Cache(tmp_path / "cache")
+    _wait_for(lambda: count(cache, "started", "train") == 2, child, timeout=240)
+    os.killpg(child.pid, signal.SIGINT)
+    out, err = child.communicate(timeout=120)
+    lines = [ln for ln in err.replace("\r", "\n").splitlines() if ln.strip()]
+    assert child.returncode == 130 and lines[-1] == "interrupted", (out, err)
+    assert "Traceback" not in err and "leaked" not in err and "Warning" not in err, err[-2000:]
+    assert count(cache, "computed", "train") == 0  # they were stopped mid-way, not left to finish
+
+
 def test_the_sweep_bar_names_what_runs_and_weighs_its_eta():
     from selfd.stages import Node
     from selfd.sweep.build import CellPlan

@@ -29,10 +29,18 @@ def run_node(node: Node, cache_root: str, ctx: StageContext) -> bool:
     return Cache(cache_root).ensure(node, ctx)
 
 
-def _ignore_sigint() -> None:
-    """In a worker: Ctrl-C reaches the whole process group, but only the parent handles it
-    (it then terminates the workers), so no worker prints a KeyboardInterrupt traceback."""
+def _exit(signum, frame):
+    raise SystemExit(128 + signum)
+
+
+def _worker_signals() -> None:
+    """In a worker: Ctrl-C reaches the whole process group, but only the parent handles it (it
+    then terminates the workers), so no worker prints a KeyboardInterrupt traceback. SIGTERM
+    unwinds the stage (its pools end, its temp dir stays for a resume) and the worker exits
+    through Python, which frees what it made: killed outright, the semaphores of its progress
+    bars stay behind and the parent's last line is a "leaked semaphore" warning."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _exit)
 
 
 def run_job(node: Node, cache_root: str, ctx: StageContext) -> bool:
@@ -87,7 +95,7 @@ class ProcessesExecutor(LocalExecutor):
 
     def _new_pool(self) -> ProcessPoolExecutor:
         # spawn: a forked copy of a process that already runs torch threads can deadlock
-        return ProcessPoolExecutor(self.max_parallel, mp_context=get_context("spawn"), initializer=_ignore_sigint)
+        return ProcessPoolExecutor(self.max_parallel, mp_context=get_context("spawn"), initializer=_worker_signals)
 
     def submit(self, node: Node):
         try:
