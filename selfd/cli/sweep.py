@@ -121,7 +121,9 @@ def command(argv: list[str]) -> None:
         from selfd.sweep.cells import expand
         if rows or configs:
             return show_cells(expand(argv), "rows" if rows else "configs")
-        _EXPANDED[tuple(overrides)] = expand(overrides)  # config errors in one line, before Hydra's
+        cells = _EXPANDED[tuple(overrides)] = expand(overrides)  # config errors in one line, before Hydra's
+        from selfd.tracking.tracker import check_database
+        check_database(cells[0].config["tracking_uri"])  # a store that cannot work too, before outputs/
     hydra.main(config_path=str(CONF_DIR), config_name=CONFIG, version_base=None)(_task)()
 
 

@@ -35,10 +35,15 @@ def _get(uri: str, path: str) -> bytes:
         return response.read()
 
 
-def _reason(exc: Exception) -> str:
-    """Why a probe failed, in words (the URI is named by the caller)."""
+def _reason(exc: Exception, path: str) -> str:
+    """Why a probe of `path` failed, in words (the URI is named by the caller)."""
     if isinstance(exc, urllib.error.HTTPError):
-        return f"the server refused the request: HTTP {exc.code} {exc.reason}"
+        if exc.code in (401, 403):
+            return (f"the server refused the request: HTTP {exc.code} {exc.reason} (set MLFLOW_TRACKING_TOKEN "
+                    "or MLFLOW_TRACKING_USERNAME and MLFLOW_TRACKING_PASSWORD)")
+        if exc.code == 404:
+            return f"not an MLflow tracking server (HTTP 404 for {path})"
+        return f"the tracking server failed: HTTP {exc.code} {exc.reason} for {path}"
     cause = getattr(exc, "reason", exc)
     if isinstance(cause, ConnectionRefusedError):
         return "no tracking server answers (connection refused); start one: README, Tracking server"
@@ -53,11 +58,11 @@ def check_server(uri: str) -> None:
     """TrackingError unless `uri` is an MLflow tracking server that answers a search."""
     if uri in _answered:
         return
-    try:
-        _get(uri, "/health")
-        body = _get(uri, _SEARCH)
-    except (urllib.error.URLError, OSError) as exc:
-        raise TrackingError(f"{uri}: {_reason(exc)}") from exc
+    for path in ("/health", _SEARCH):
+        try:
+            body = _get(uri, path)
+        except (urllib.error.URLError, OSError) as exc:
+            raise TrackingError(f"{uri}: {_reason(exc, path.split('?')[0])}") from exc
     try:
         json.loads(body)
     except ValueError:
