@@ -1,6 +1,6 @@
 """Sweeps started at once on one fresh folder (one cache, one SQLite store): the store is created
 once, shared stages are computed once and every cell is FINISHED once (docs/ARCHITECTURE.md,
-Concurrent sweeps)."""
+Tracking stores)."""
 from __future__ import annotations
 
 import subprocess
