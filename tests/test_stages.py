@@ -15,7 +15,8 @@ import torch
 
 from selfd.errors import SelfdError
 from selfd.stages import MANIFEST, Cache, Node, StageContext, stage
-from selfd.stages.cache import OWNER, _locked
+from selfd.process import locked
+from selfd.stages.cache import OWNER
 from selfd.stages.statistics import clip_truth, rig_spread, scene_counts, with_clip_truth
 
 CTX = StageContext()
@@ -143,7 +144,7 @@ def test_temp_dirs_of_dead_owners_are_swept_resume_state_and_live_ones_kept(tmp_
     empty, partial, live = (_died_attempt(cache, "toy", k, *f) for k, f in [("1", ()), ("2", ("v",)), ("3", ())])
     resume = _died_attempt(cache, "toy_resumable", "4", "partial.txt")
     bare = _died_attempt(cache, "toy_resumable", "5")
-    with _locked(tmp_path / "toy" / f"{'3' * 20}.lock"):  # a live worker computes that key
+    with locked(tmp_path / "toy" / f"{'3' * 20}.lock"):  # a live worker computes that key
         cache.ensure(Node("toy", {"name": "sweeps every stage's folder"}), CTX)
     assert not empty.exists() and not partial.exists() and not bare.exists()
     assert live.is_dir() and (resume / "partial.txt").is_file()
