@@ -4,17 +4,22 @@ sweep's runs through a real `mlflow server`; a server that is down or is not MLf
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
 import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
 from mlflow_server import free_port, mlflow_server
 from test_faults import ONE_CELL, sweep_lines
+from test_sweep import SMOKE, _wait_for, count
 from test_tracking import dead_pid
 
 from selfd.cli import export as export_cli
 from selfd.cli import report as report_cli
 from selfd.cli import sweep as sweep_cli
+from selfd.stages import Cache
 from selfd.tracking import Tracker
 from selfd.tracking.tracker import PARENT_TAG, PID_TAG
 
@@ -114,3 +119,26 @@ def test_sweeps_export_and_report_through_a_server(server, tmp_path, monkeypatch
     assert code == 0, err
     table = (tmp_path / "reports" / "smoke" / "architecture.md").read_text()
     assert "bev_none" in table and "bev_speed" in table
+
+
+def test_killed_sweep_against_a_server_reruns_every_cell_once(server, tmp_path):
+    cmd = [sys.executable, "-m", "selfd.sweep", "+table=architecture", *SMOKE, "rows=[bev_command,bev_command_speed]",
+           "targets=[nuscenes_singapore]", "train.epochs=4", f"tracking_uri={server}"]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    cache, train_dir = Cache(tmp_path / "cache"), tmp_path / "cache" / "train"
+    # kill -9 in the second cell's training, once its first epoch wrote the resume point
+    _wait_for(lambda: count(cache, "started", "train") == 2 and any(train_dir.glob(".tmp-*/last.pt")), proc,
+              timeout=240)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "1 logged FINISHED, 1 skipped (already FINISHED)" in done.stdout
+    assert "1 RUNNING run of dead sweep processes marked KILLED" in done.stdout
+    computed = [e["key"] for e in cache.events() if e["event"] == "computed"]
+    assert len(computed) == len(set(computed))  # nothing computed twice
+    client = Tracker(server, "selfd/architecture").client
+    experiment = client.get_experiment_by_name("selfd/architecture").experiment_id
+    rows = [r.data.tags["row"] for r in client.search_runs([experiment], "attributes.status = 'FINISHED'")
+            if PARENT_TAG in r.data.tags]
+    assert sorted(r for r in rows if r.startswith("bev_command")) == ["bev_command", "bev_command_speed"]
