@@ -2,6 +2,8 @@
 claims that read it (Tables 2 and 3)."""
 from __future__ import annotations
 
+import typing
+
 import numpy as np
 import pytest
 import torch
@@ -54,8 +56,12 @@ def test_a_grey_row_is_its_rows_weights_on_grey_images():
         other = grey.metrics[target]
         assert "image" not in node.config   # the real images: the key it always had
         assert other.config == node.config | {"image": "grey"} and other.inputs == node.inputs
-    with pytest.raises(ConfigError, match="eval_image='dark': expected one of real, grey"):
+    with pytest.raises(ConfigError, match=r"eval_image='dark': expected one of real, grey \(RootOptions.eval_image\)"):
         expand(["+table=pseudo_labeling", *SMOKE, "rows=[bev_planner]", "eval_image=dark"])
+    # the options' choices are the stage's (declared apart so a config check needs no torch)
+    from selfd.stages.evaluate import IMAGES
+    from selfd.sweep.schema import RootOptions
+    assert typing.get_args(typing.get_type_hints(RootOptions)["eval_image"]) == tuple(IMAGES)
 
 
 def _harsh_gates(waymo_gap: float) -> list:

@@ -51,6 +51,8 @@ def declared(name: str) -> set[str]:
 def test_every_builtin_labeler_is_registered_and_has_its_conf():
     conf = {p.stem for p in (Path(__file__).parents[1] / "conf" / "labeler").glob("*.yaml")}
     assert set(INPUTS) <= set(LABELERS) and conf == set(INPUTS)
+    from selfd.sweep.schema import LABELER_NAMES  # what labeler.name may be, read without torch
+    assert LABELER_NAMES == tuple(sorted(conf))
     for name in INPUTS:
         assert get_labeler(name).name == name and issubclass(get_labeler(name), Labeler)
 

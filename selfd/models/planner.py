@@ -8,39 +8,16 @@ Every branch is computed in the same pass; a quality head gives a logit per bran
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 from torch import nn
 
-from selfd.core.camera import Camera
-from selfd.data.schema import COMMANDS, K
+from selfd.data.schema import COMMANDS
 from selfd.errors import SelfdError
 from selfd.models.backbone import BACKBONES, Backbone
+from selfd.models.config import KINDS, PlannerConfig
 from selfd.models.heads import BranchMLP, GroundCamera, ImagePlaneDecoder
 
-KINDS = ("cil", "bev_single", "bev_multi")
 PLAN_UNIT = 10.0  # metres; learned heads work in this unit so their activations stay O(1)
-
-
-@dataclass
-class PlannerConfig:
-    """kind: one of KINDS. image_size: (W, H) of the input images. pretrained: path to an
-    ImageNet state_dict of the backbone (never downloaded). camera: the fixed projection of
-    `cil`; for bev_* the frames' camera that the image-point loss projects labels with
-    (selfd.train.losses lambda_points), never used to predict. The speed input is speed / speed_scale (m/s)."""
-
-    kind: str = "bev_multi"
-    backbone: str = "resnet34"
-    use_speed: bool = True
-    use_command: bool = True
-    k: int = K
-    image_size: tuple[int, int] = (384, 160)
-    hidden: int = 256
-    dropout: float = 0.25
-    pretrained: str | None = None
-    camera: Camera | None = None
-    speed_scale: float = 10.0
 
 
 def check_config(cfg: PlannerConfig) -> None:

@@ -34,11 +34,11 @@ from selfd.evaluate.suites import SUITES, get_suite
 from selfd.models import Planner, PlannerConfig, build_planner
 from selfd.stages.prepare import open_store
 from selfd.stages.registry import StageContext, stage
-from selfd.train.augment import AugmentConfig
 from selfd.train.checkpoint import FINAL, LAST, load_checkpoint, load_model_weights
-from selfd.train.fixmatch import FixMatchConfig, FixMatchDataset, fixmatch_loss
-from selfd.train.loop import TrainConfig, train
-from selfd.train.losses import LossConfig, planner_loss
+from selfd.train.config import AugmentConfig, FixMatchConfig, LossConfig, TrainConfig
+from selfd.train.fixmatch import FixMatchDataset, fixmatch_loss
+from selfd.train.loop import train
+from selfd.train.losses import planner_loss
 from selfd.world.presets import get_preset
 
 LABELS = "labels"  # a label entry's pseudo-labelled set (selfd/stages/label.py)

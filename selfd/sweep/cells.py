@@ -8,12 +8,15 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from selfd.errors import SelfdError
-from selfd.sweep.build import CellPlan
 from selfd.sweep.kinds import build_cell
 from selfd.sweep.config import CONF_DIR, Composer, ConfigError, merge_overrides, override_key, table_names
 from selfd.sweep.options import check_options
+
+if TYPE_CHECKING:
+    from selfd.sweep.build import CellPlan
 
 # Config keys that say how or what to run, not what a cell is: not in its key or its params.
 RUNTIME_KEYS = ("executor", "runtime", "cache_dir", "tracking_uri", "rows", "seeds", "table")

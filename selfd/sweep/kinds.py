@@ -1,17 +1,20 @@
 """The kinds of cell a table's `cell` can name. Adding one is a builder (cfg, row) -> CellPlan
-registered here."""
+registered here as "module:function": a builder's module (and torch with it) loads when a
+cell of its kind is first built, so a command checks its options without loading torch."""
 from __future__ import annotations
 
-from collections.abc import Callable
+import importlib
+from typing import TYPE_CHECKING
 
 from selfd.errors import SelfdError
-from selfd.sweep.build import CellPlan, statistics, supervised
-from selfd.sweep.closed_loop_cells import closed_loop
-from selfd.sweep.recipes import blind, fixmatch, selfd
 
-CELL_KINDS: dict[str, Callable[[dict, str], CellPlan]] = {
-    "supervised": supervised, "statistics": statistics, "selfd": selfd, "fixmatch": fixmatch,
-    "closed_loop": closed_loop, "blind": blind}
+if TYPE_CHECKING:
+    from selfd.sweep.build import CellPlan
+
+CELL_KINDS: dict[str, str] = {
+    "supervised": "selfd.sweep.build:supervised", "statistics": "selfd.sweep.build:statistics",
+    "selfd": "selfd.sweep.recipes:selfd", "fixmatch": "selfd.sweep.recipes:fixmatch",
+    "closed_loop": "selfd.sweep.closed_loop_cells:closed_loop", "blind": "selfd.sweep.recipes:blind"}
 
 
 def build_cell(cfg: dict, name: str) -> CellPlan:
@@ -19,4 +22,5 @@ def build_cell(cfg: dict, name: str) -> CellPlan:
     if kind not in CELL_KINDS:
         raise SelfdError(f"table {cfg['table']['name']!r}: unknown cell kind {kind!r}; "
                          f"known: {', '.join(CELL_KINDS)}")
-    return CELL_KINDS[kind](cfg, name)
+    module, function = CELL_KINDS[kind].split(":")
+    return getattr(importlib.import_module(module), function)(cfg, name)

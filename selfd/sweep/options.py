@@ -7,13 +7,10 @@ import dataclasses
 import types
 import typing
 
-from selfd.models.planner import PlannerConfig
-from selfd.stages.evaluate import IMAGES as EVAL_IMAGES
+from selfd.models.config import PlannerConfig
 from selfd.sweep.config import ConfigError
 from selfd.sweep.schema import GROUPS
-from selfd.train.fixmatch import FixMatchConfig
-from selfd.train.loop import TrainConfig
-from selfd.train.losses import LossConfig
+from selfd.train.config import FixMatchConfig, LossConfig, TrainConfig
 
 # config section -> the dataclasses its keys are fields of (conf/train holds the loss's too)
 SECTIONS = {"train": (TrainConfig, LossConfig), "model": (PlannerConfig,), "fixmatch": (FixMatchConfig,)}
@@ -103,8 +100,6 @@ def _check(values: dict, cls, prefix: str) -> None:
 def check_options(cfg: dict) -> None:
     """A resolved config's counts and typed options; ConfigError naming the first bad one."""
     check_counts(cfg)
-    if cfg.get("eval_image", "real") not in EVAL_IMAGES:
-        raise ConfigError(f"eval_image={cfg['eval_image']!r}: expected one of {', '.join(EVAL_IMAGES)}")
     for section, cls in GROUPS.items():  # profile first: the groups interpolate its values
         _check(cfg.get(section) or {} if section else cfg, cls, section)
     for section, classes in SECTIONS.items():

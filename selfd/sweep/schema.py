@@ -12,8 +12,12 @@ from typing import Annotated, Literal
 
 from selfd.evaluate.closed_loop import ClosedLoopConfig
 from selfd.evaluate.suites import SUITES
-from selfd.labelers.registry import LABELERS
+from selfd.sweep.config import CONF_DIR
 from selfd.sweep.kinds import CELL_KINDS
+
+# a labeler is registered in code (selfd/labelers/registry.py, which loads torch) and given its
+# conf/labeler/<name>.yaml: the options name the files (tests/test_labeler_registry.py: the same)
+LABELER_NAMES = tuple(sorted(p.stem for p in (CONF_DIR / "labeler").glob("*.yaml")))
 
 
 @dataclass(frozen=True)
@@ -69,7 +73,7 @@ class DataOptions:
 
 @dataclass
 class LabelerOptions:
-    name: Annotated[str, OneOf(tuple(sorted(LABELERS)))]
+    name: Annotated[str, OneOf(LABELER_NAMES)]
     queries: Count
     v_max: Positive
     quality_threshold: Share | None
@@ -177,9 +181,10 @@ class TableOptions:
 
 @dataclass
 class RootOptions:
-    """conf/config.yaml's own keys (seeds, seed and eval_image: options.check_counts)."""
+    """conf/config.yaml's own keys (seeds and seed: options.check_counts)."""
 
     rows: tuple[str, ...] | None
+    eval_image: Literal["real", "grey"]  # selfd/stages/evaluate.py IMAGES (tests/test_grey_control.py: the same)
     source: str
     targets: tuple[str, ...]
     subsets: dict[str, str]

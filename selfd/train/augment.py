@@ -6,35 +6,13 @@ and (optionally) blur, drawn from generators seeded by `seed`, so a step is repr
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 import torch.nn.functional as F
 
+from selfd.train.config import AugmentConfig
+
 _GRAY = (0.299, 0.587, 0.114)  # ITU-R 601 luma weights
 _SEED_MOD = 2**63
-
-
-@dataclass
-class AugmentConfig:
-    """Magnitudes of the per-sample photometric jitter; 0 switches an operation off.
-
-    brightness/contrast/saturation: factor ~ U[1 - m, 1 + m]. gamma: exponent ~ exp(U[-m, m]).
-    noise_std: sigma ~ U[0, noise_std] in 0..255 units. blur_prob: chance of a 3x3 Gaussian blur.
-    zoom / shift (rig jitter, ours, not the paper's): scale ~ exp(U[-zoom, zoom]) about the image
-    centre (a focal length change) and a vertical shift ~ U[-shift, shift] × half the height (a
-    pitch or mount change), edges replicated; the plan in metres stays the label.
-    """
-
-    enabled: bool = True
-    brightness: float = 0.3
-    contrast: float = 0.3
-    saturation: float = 0.3
-    gamma: float = 0.2
-    noise_std: float = 4.0
-    blur_prob: float = 0.0
-    zoom: float = 0.0
-    shift: float = 0.0
 
 
 def _uniform(g: torch.Generator, n: int, low: float, high: float) -> torch.Tensor:

@@ -20,7 +20,6 @@ the strong view's forward goes through the bare model, which DistributedDataPara
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -30,30 +29,11 @@ from selfd.data.dataset import SampleDataset
 from selfd.data.schema import COMMANDS
 from selfd.data.store import Store
 from selfd.errors import SelfdError
-from selfd.train.augment import AugmentConfig, photometric
-from selfd.train.losses import LossConfig, planner_loss
+from selfd.train.augment import photometric
+from selfd.train.config import FixMatchConfig
+from selfd.train.losses import planner_loss
 
 WEB = "web"  # the dataset name the video adapter gives web frames
-
-
-def strong_augment() -> AugmentConfig:
-    return AugmentConfig(brightness=0.6, contrast=0.6, saturation=0.6, gamma=0.4, noise_std=12.0, blur_prob=0.5)
-
-
-@dataclass
-class FixMatchConfig:
-    ratio: float = 1.0  # web frames per labelled source row (FixMatch's mu)
-    threshold: float = 0.9  # weak-view sigmoid(quality) above which the plan becomes a target
-    weight: float = 1.0  # lambda_u, weight of the unsupervised term
-    v_max: float = 12.0  # m/s, the web rows' query speeds ~ U[0, v_max]
-    seed: int = 0  # the web slots' order and queries
-    strong: AugmentConfig = field(default_factory=strong_augment)
-    supervised: LossConfig = field(default_factory=LossConfig)
-
-    def check(self) -> None:
-        if not (self.ratio > 0 and 0 <= self.threshold <= 1 and self.weight >= 0 and self.v_max > 0):
-            raise SelfdError(f"fixmatch config out of range: ratio={self.ratio} threshold={self.threshold} "
-                             f"weight={self.weight} v_max={self.v_max}")
 
 
 def check_stores(source: Store, web: Store) -> None:

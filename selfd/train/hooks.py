@@ -16,7 +16,8 @@ from selfd.train.checkpoint import LAST, restore_training_state, save_checkpoint
 from selfd.train.ddp import DistContext, all_reduce_sum
 
 if TYPE_CHECKING:
-    from selfd.train.loop import LoopState, TrainConfig
+    from selfd.train.config import TrainConfig
+    from selfd.train.loop import LoopState
 
 
 class Hook:

@@ -27,32 +27,11 @@ from torch.utils.data import DataLoader
 
 from selfd.data.dataset import dataset_label
 from selfd.errors import SelfdError
-from selfd.train.augment import AugmentConfig, photometric
+from selfd.train.augment import photometric
+from selfd.train.config import LossConfig, TrainConfig
 from selfd.train.checkpoint import FINAL, final_state, load_model_weights, save_checkpoint
 from selfd.train.ddp import DistContext, ShardedBatchSampler, setup_distributed, steps_per_epoch
 from selfd.train.hooks import Hook, default_hooks
-
-
-@dataclass
-class TrainConfig:
-    epochs: int = 10
-    batch_size: int = 32  # global: split over torchrun processes
-    lr: float = 1e-3
-    weight_decay: float = 0.0
-    num_workers: int = 0
-    seed: int = 0
-    device: str = "auto"  # "cpu" | "cuda" | "auto"
-    amp: bool = False  # bf16 autocast; CUDA only, ignored on the CPU
-    channels_last: bool = False
-    augment: AugmentConfig = field(default_factory=AugmentConfig)
-    checkpoint_every_steps: int | None = None  # last.pt is also written after every epoch
-    max_steps: int | None = None
-    grad_clip: float | None = None  # max global grad norm
-    deterministic: bool = False  # torch.use_deterministic_algorithms (warn only) + no cudnn autotune
-    ddp_find_unused: bool = False  # DDP: set for models with parameters some steps leave unused
-    fused_adam: bool = True  # one Adam kernel over all parameters: the same update up to rounding
-    log_every: int = 16  # steps between host syncs: metrics reach the host, the loss is checked finite
-    lr_schedule: str = "constant"  # or "cosine": decay to 0 over the run's steps (not in the paper)
 
 
 @dataclass
@@ -236,7 +215,7 @@ class Trainer:
 
 def _default_loss(loss_fn, loss_cfg):
     if loss_fn is None:
-        from selfd.train.losses import LossConfig, planner_loss
+        from selfd.train.losses import planner_loss
         return planner_loss, LossConfig() if loss_cfg is None else loss_cfg
     return loss_fn, loss_cfg
 

@@ -20,19 +20,11 @@ branch learned a near-constant lateral offset that drives off Town 2's curves.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 import torch.nn.functional as F
 
 from selfd.errors import SelfdError
-
-
-@dataclass
-class LossConfig:
-    lambda_quality: float = 0.1
-    quality_tau: float = 1.0  # metres
-    lambda_points: float = 0.0  # weight of the image-plane L1 of a bev_* planner's points (needs its camera)
+from selfd.train.config import LossConfig
 
 
 def quality_target(pred: torch.Tensor, target: torch.Tensor, tau: float) -> torch.Tensor:
