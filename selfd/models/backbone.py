@@ -11,17 +11,17 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-import torchvision
 from torch import nn
-from torchvision.models.resnet import BasicBlock
 
 from selfd.errors import SelfdError
+
 
 class NarrowResNet18(nn.Module):
     """ResNet-18's layout (stem, 4 stages of 2 BasicBlocks, stride 32) at base width `width`,
     with torchvision's module names, so Backbone takes it like a torchvision ResNet."""
 
     def __init__(self, width: int):
+        from torchvision.models.resnet import BasicBlock  # torchvision loads when a model is built
         super().__init__()
         self.conv1 = nn.Conv2d(3, width, 7, 2, 3, bias=False)
         self.bn1, self.relu, self.maxpool = nn.BatchNorm2d(width), nn.ReLU(inplace=True), nn.MaxPool2d(3, 2, 1)
@@ -42,7 +42,14 @@ def _narrow(width: int):
     return lambda weights=None: NarrowResNet18(width)
 
 
-BACKBONES = {"resnet18": torchvision.models.resnet18, "resnet34": torchvision.models.resnet34,
+def _torchvision(name: str):
+    def build(weights=None):
+        import torchvision.models  # ~1.7 s of imports: only a command that builds a model pays them
+        return getattr(torchvision.models, name)(weights=weights)
+    return build
+
+
+BACKBONES = {"resnet18": _torchvision("resnet18"), "resnet34": _torchvision("resnet34"),
              "resnet18_w16": _narrow(16), "resnet18_w32": _narrow(32)}
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
