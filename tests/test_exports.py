@@ -38,13 +38,13 @@ RUNS = [("architecture", "bev_command_speed", 0, "laptop", "0.001", 1.0),
         ("pseudo_labeling", "bev_planner", 0, "smoke", "0.001", 5.0)]
 
 
-def _log_runs(uri, tmp):
+def _log_runs(uri, tmp, runs=RUNS):
     scenes = tmp / "scenes.json"
     scenes.write_text(json.dumps(SCENES))
-    for table in dict.fromkeys(r[0] for r in RUNS):
+    for table in dict.fromkeys(r[0] for r in runs):
         tracker = Tracker(uri, f"selfd/{table}")
         parent = tracker.start_sweep("sweep")
-        for _, row, seed, profile, lr, ade in (r for r in RUNS if r[0] == table):
+        for _, row, seed, profile, lr, ade in (r for r in runs if r[0] == table):
             params = {"seed": seed, "train": {"lr": lr}, "profile": {"name": profile}}
             tags = {"table": table, "row": row, "seed": seed, "profile": profile, "data": "synthetic",
                     "cell_key": f"{row}-{seed}-{profile}-{lr}"}
@@ -160,14 +160,19 @@ def test_default_profile_is_the_sweeps():
     assert {"profile": DEFAULT_PROFILE} in conf["defaults"]
 
 
-def test_stale_figure_removed_only_with_its_table(db, tmp_path):
+def test_stale_figure_removed_only_with_its_row(db, tmp_path_factory, tmp_path):
     for folder in (tmp_path, tmp_path / "smoke"):
         folder.mkdir(exist_ok=True)
         (folder / "whatif.png").write_text("old")
     build_report(db[0], tmp_path, db[1] / "tables", layouts=LAYOUTS, claims=[])
     assert (tmp_path / "whatif.png").exists()          # no laptop runs of Table 2: not regenerated
     build_report(db[0], tmp_path, db[1] / "tables", layouts=LAYOUTS, claims=[], profile="smoke")
-    assert not (tmp_path / "smoke" / "whatif.png").exists()  # regenerated from runs without a figure
+    assert (tmp_path / "smoke" / "whatif.png").exists()  # Table 2's runs, but none of the figure's row
+    row = BY_NAME["pseudo_labeling"].figure.row
+    root, uri = tables_root(tmp_path_factory, "figure_row", TABLES)
+    _log_runs(uri, root, RUNS + [("pseudo_labeling", row, 0, "smoke", "0.001", 6.0)])
+    build_report(uri, tmp_path, root / "tables", layouts=LAYOUTS, claims=[], profile="smoke")
+    assert not (tmp_path / "smoke" / "whatif.png").exists()  # regenerated from its row's runs, without one
 
 
 @pytest.mark.parametrize("cli", [report_cli.command, export_cli.command])

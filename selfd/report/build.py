@@ -79,8 +79,9 @@ def _replace_figure(path: Path, make) -> tuple[Path | None, bool]:
 def table_figure(spec: TableSpec, uri: str, runs: pd.DataFrame, db_ids: set[str], out: Path,
                  paper: dict | None = None) -> tuple[Path | None, bool]:
     """The figure of a regenerated table (its spec's: an hours curve, a run's artefact) or None,
-    and whether it was written now. An artefact lives in MLflow only: with none of the table's
-    runs in the database, the one there is kept."""
+    and whether it was written now. An artefact lives in MLflow only: with none of the runs of
+    its row in the database (other rows' runs, e.g. a control rerun alone, do not count), the
+    one there is kept."""
     figure = spec.figure
     if figure is None:
         return None, False
@@ -95,6 +96,8 @@ def table_figure(spec: TableSpec, uri: str, runs: pd.DataFrame, db_ids: set[str]
                 return None
         return _replace_figure(path, curve)
     in_db = runs[runs["run_id"].isin(db_ids)]
+    if "tags.row" in in_db:  # the database must hold runs of the figure's row to replace it
+        in_db = in_db[in_db["tags.row"] == figure.row]
     if in_db.empty:
         return (path if path.is_file() else None), False
     return _replace_figure(path, lambda: artifact_figure(uri, in_db, figure.row, figure.file, out))
