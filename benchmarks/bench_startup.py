@@ -1,7 +1,7 @@
 """Start-up: what a user waits for on a typo or a finished table, as a new `selfd-sweep` process.
 
 `--help` and a config error (an unknown table, a bad value) answer before torch or MLflow load;
-a rerun of a finished smoke table (Table 1, 7 cells) loads them to see every cell FINISHED.
+a rerun of a finished smoke table (Table 1, 8 cells) loads them to see every cell FINISHED.
 Each is the median wall of REPEATS fresh processes, beside a bare `python -c pass` for scale.
 """
 from __future__ import annotations
@@ -43,5 +43,5 @@ def run() -> list[Result]:
                    "<= 1", note)]
         subprocess.run([*SWEEP, *TABLE], cwd=cwd, capture_output=True, check=True)  # the table, finished
         results.append(Result("rerun of a finished smoke table", _median_wall([*SWEEP, *TABLE], cwd, 0), "s",
-                              "<= 4", note + "; Table 1, 7 cells, all FINISHED"))
+                              "<= 4", note + "; Table 1, 8 cells, all FINISHED"))
     return results

@@ -13,7 +13,8 @@ from selfd.data.store import StoreWriter
 from selfd.errors import SelfdError
 from selfd.report.layouts import BY_NAME, row_label
 from selfd.stages import StageContext, get_stage
-from selfd.stages.blind import fit_blind, load_model
+from selfd.evaluate.blind import fit_member, folds_of, predict, select
+from selfd.stages.blind import load_model
 from selfd.stages.evaluate import evaluate_stage
 from selfd.sweep.cells import expand
 
@@ -39,28 +40,69 @@ def write_source(path, speeds, commands) -> None:
             w.add(Sample(image, float(s), int(c), plan_of(s, c).astype(np.float32), meta))
 
 
-def test_fit_is_exact_on_a_quadratic_in_speed_and_per_command():
+def jump_plans(speeds, commands) -> np.ndarray:
+    """A plan per command that jumps at 6 m/s (stopping for a light, say): no polynomial fits it."""
+    return np.stack([plan_of(1.0, c) for c in commands]) + np.where(np.asarray(speeds) > 6, 3.0, 0.0)[:, None, None]
+
+
+def _fit(candidate, speeds, commands, plans, samples_per_term=10):
+    return fit_member(candidate, speeds, commands, plans.reshape(len(plans), -1), samples_per_term)
+
+
+def test_poly_is_exact_on_a_quadratic_in_speed_and_per_command():
     speeds = np.tile(np.linspace(0, 12, 30), 3)
     commands = np.repeat([LEFT, FORWARD, RIGHT], 30)
     plans = np.stack([plan_of(s, c) for s, c in zip(speeds, commands)])
-    fit = fit_blind(speeds, commands, plans, degree=2, samples_per_term=5)
-    for c, name in enumerate(COMMANDS):
-        coef = np.array(fit["commands"][name]["coef"])
-        assert coef.shape == (3, 2 * K) and fit["commands"][name]["n"] == 30
-        np.testing.assert_allclose((np.array([1.0, 7.0, 49.0]) @ coef).reshape(K, 2), plan_of(7.0, c), atol=1e-6)
+    state = _fit("poly2", speeds, commands, plans, samples_per_term=5)
+    for c in (LEFT, FORWARD, RIGHT):
+        assert np.array(state["commands"][COMMANDS[c]]).shape == (3, 2 * K)
+        np.testing.assert_allclose(predict(state, [7.0], [c]).reshape(K, 2), plan_of(7.0, c), atol=1e-6)
 
 
 def test_few_samples_fall_back_to_fewer_terms_and_none_to_every_command():
     speeds = np.r_[np.linspace(0, 10, 20), [3.0, 5.0]]
     commands = np.r_[np.full(20, FORWARD), [LEFT, LEFT]]
     plans = np.stack([plan_of(s, c) for s, c in zip(speeds, commands)])
-    fit = fit_blind(speeds, commands, plans, degree=2, samples_per_term=5)["commands"]
-    left = np.array(fit["left"]["coef"])
+    fit = _fit("poly2", speeds, commands, plans, samples_per_term=5)["commands"]
+    left = np.array(fit["left"])
     assert not left[1:].any()  # 2 samples: a constant, their mean plan
     np.testing.assert_allclose(left[0].reshape(K, 2), plans[20:].mean(0), atol=1e-9)
-    assert fit["right"]["n"] == 0 and np.array(fit["right"]["coef"])[2].any()  # the fit over all 22
+    assert np.array(fit["right"])[2].any()  # no right turn: the fit over all 22
+    knn = _fit("knn5", speeds, commands, plans)  # k above a command's count: all of its frames
+    np.testing.assert_allclose(predict(knn, [4.0], [LEFT]).reshape(K, 2), plans[20:].mean(0))
     with pytest.raises(SelfdError, match="no labelled samples"):
-        fit_blind([], [], np.zeros((0, K, 2)))
+        fit_member("poly1", [], [], np.zeros((0, 2 * K)))
+    with pytest.raises(SelfdError, match="expected polyD, knnK or mlpH"):
+        fit_member("tree3", speeds, commands, plans.reshape(22, -1))
+
+
+def test_knn_and_mlp_follow_a_plan_no_polynomial_can():
+    rng = np.random.default_rng(0)
+    speeds = rng.uniform(0, 12, 600)
+    commands = rng.integers(0, 3, 600)
+    plans = jump_plans(speeds, commands)
+    query, c = np.array([3.0, 9.0]), np.array([FORWARD, FORWARD])
+    truth = jump_plans(query, c)
+    for candidate, tolerance in (("knn10", 1e-6), ("mlp64", 0.3)):
+        got = predict(_fit(candidate, speeds, commands, plans), query, c).reshape(truth.shape)
+        assert np.abs(got - truth).max() < tolerance, candidate
+    linear = predict(_fit("poly1", speeds, commands, plans), query, c).reshape(truth.shape)
+    assert np.abs(linear - truth).max() > 0.3  # which is why the family has more than polynomials
+
+
+def test_cross_validation_holds_out_whole_scenes_and_picks_the_better_member():
+    scenes = np.repeat([f"s{i}" for i in range(20)], 8)
+    fold = folds_of(scenes, 5)
+    assert all(len(set(fold[scenes == s])) == 1 for s in set(scenes)) and set(fold) == set(range(5))
+    rng = np.random.default_rng(1)
+    speeds, commands = rng.uniform(0, 12, 160), rng.integers(0, 3, 160)
+    linear = np.stack([plan_of(s, c) for s, c in zip(speeds, commands)])
+    assert select(["poly1", "knn10"], speeds, commands, jump_plans(speeds, commands), scenes)["chosen"] == "knn10"
+    picked = select(["poly2", "knn10"], speeds, commands, linear + rng.normal(0, 0.3, linear.shape), scenes)
+    assert picked["chosen"] == "poly2" and set(picked["cv"]) == {"poly2", "knn10"}
+    assert sorted(set(folds_of(["a", "b", "c"], 5))) == [0, 1, 2]  # fewer scenes than folds: a fold each
+    one = select(["poly1", "knn10"], speeds, commands, linear, ["s0"] * 160)  # one scene: no CV, the first
+    assert one["chosen"] == "poly1" and np.isnan(one["cv"]["knn10"])
 
 
 def test_stage_then_evaluate_stage_recovers_the_plans(tmp_path):
@@ -68,8 +110,10 @@ def test_stage_then_evaluate_stage_recovers_the_plans(tmp_path):
     commands = np.arange(24) % 3
     write_source(tmp_path / "data" / "store", speeds, commands)
     (tmp_path / "blind").mkdir()
-    get_stage("blind").fn({"degree": 2, "samples_per_term": 2}, {"data": tmp_path / "data"}, tmp_path / "blind",
-                          StageContext())
+    config = {"candidates": ["poly1", "poly2"], "folds": 3, "samples_per_term": 2, "seed": 0}
+    get_stage("blind").fn(config, {"data": tmp_path / "data"}, tmp_path / "blind", StageContext())
+    cv = json.loads((tmp_path / "blind" / "metrics.json").read_text())
+    assert set(cv["cv"]) == {"poly1", "poly2"} and cv["chosen"] == {"poly2": cv["cv"]["poly2"]}
     model = load_model(tmp_path / "blind")
     out = model(None, torch.tensor([4.0, 4.0]), torch.tensor([LEFT, RIGHT]))
     np.testing.assert_allclose(out["waypoints"].numpy(), np.stack([plan_of(4.0, LEFT), plan_of(4.0, RIGHT)]),
@@ -85,12 +129,13 @@ def test_blind_row_is_evaluated_as_the_bev_rows_are():
     cells = {c.row: c for c in expand(["+table=architecture", *SMOKE, "rows=[blind,bev_none]"])}
     blind, bev = cells["blind"].plan, cells["bev_none"].plan
     assert blind.nodes["blind"].inputs == {"data": bev.nodes["prepare.nuscenes_boston.train"].ref}
-    assert blind.metrics.keys() == bev.metrics.keys() == {"nuscenes_singapore", "nuscenes_boston"}
-    for target, node in blind.metrics.items():  # the same evaluation, of another checkpoint
+    assert blind.metrics.keys() - {"blind"} == bev.metrics.keys() == {"nuscenes_singapore", "nuscenes_boston"}
+    assert blind.metrics["blind"] == blind.nodes["blind"]  # blind/cv/<candidate>: the members' CV scores
+    for target, node in ((t, n) for t, n in blind.metrics.items() if t != "blind"):  # the same evaluation
         other = bev.metrics[target]
         assert (node.stage, node.config, node.inputs["data"]) == (other.stage, other.config, other.inputs["data"])
         assert node.inputs["checkpoint"] == blind.nodes["blind"].ref
-    assert row_label("blind", BY_NAME["architecture"]).startswith("Blind (speed + command regression, no image)")
+    assert row_label("blind", BY_NAME["architecture"]).startswith("Blind (the strongest fit on speed + command")
 
 
 @pytest.mark.slow  # ~45 s on a busy 2-core machine (rendering, a ResNet, MLflow)
@@ -99,7 +144,10 @@ def test_blind_row_logs_the_same_metric_keys_as_a_bev_row(tmp_path, monkeypatch)
     result = sweep(["+table=architecture", *SMOKE, "rows=[blind,bev_none]"])
     assert not result.failed and len(result.logged) == 2
     keys = {r.data.tags["row"]: set(r.data.metrics) for r in runs(tmp_path, "architecture")[1]}
-    assert keys["blind"] == keys["bev_none"] and "nuscenes_boston/all/ade" in keys["blind"]
+    def evaluations(row):  # <target>/<subset>/<metric> (the rest: each row's own stages' curves and times)
+        return {k for k in keys[row] if k.startswith("nuscenes_")}
+    assert evaluations("blind") == evaluations("bev_none")
+    assert "nuscenes_boston/all/ade" in keys["blind"]  # (the smoke split is one scene: no CV scores)
 
 
 def test_learning_curve_points_name_their_recipe(tmp_path):
@@ -110,3 +158,15 @@ def test_learning_curve_points_name_their_recipe(tmp_path):
     assert point["rig_jitter"] == [0.34, 0.1] and out.with_suffix(".png").stat().st_size > 0
     assert _setting(point) == "resnet18_w16 48x32 constant lr, rig jitter 0.34/0.1"   # the smoke profile's
     assert _setting({"backbone": "resnet18", "image_size": [128, 72]}) == "resnet18 128x72 constant lr"
+
+
+def test_the_report_names_the_blind_member_each_seed_chose():
+    import pandas as pd
+
+    from selfd.report.render import blind_note
+    runs = pd.DataFrame({"tags.row": ["blind", "blind", "bev_none"],
+                         "metrics.blind/cv/poly1": [1.10, 1.12, None], "metrics.blind/cv/knn20": [0.95, 0.97, None],
+                         "metrics.blind/chosen/knn20": [0.95, 0.97, None]})
+    note = blind_note(runs)
+    assert "knn20 in 2 seed(s)" in note and note.endswith("knn20 0.960, poly1 1.110.")
+    assert blind_note(runs[runs["tags.row"] == "bev_none"]) == "" and blind_note(pd.DataFrame()) == ""

@@ -65,7 +65,8 @@ def test_paths_are_absolute_from_the_working_directory(tmp_path, monkeypatch):
 
 def test_architecture_rows_become_the_table_1_variants():
     cells = {c.row: c for c in expand(["+table=architecture", "profile=smoke"])}
-    assert "train" not in cells.pop("blind").plan.nodes  # the control (tests/test_blind.py)
+    for control in ("blind", "blind_linear"):  # the controls (tests/test_blind.py)
+        assert "train" not in cells.pop(control).plan.nodes
     assert list(cells) == ["cil_baseline", "bev_none", "bev_command", "bev_speed", "bev_command_speed",
                            "bev_single_branch"]
     planner = {row: c.plan.nodes["train"].config["planner"] for row, c in cells.items()}
@@ -82,7 +83,7 @@ def test_architecture_rows_become_the_table_1_variants():
 
 def test_seeds_multiply_cells_of_seeded_tables_only():
     cells = expand(["+table=all", "profile=smoke", "seeds=2", "seed=5"])
-    arch = [c for c in cells if c.table == "architecture" and c.row != "blind"]  # blind: no training
+    arch = [c for c in cells if c.table == "architecture" and not c.row.startswith("blind")]  # no training
     assert sorted({c.seed for c in arch}) == [5, 6] and len(arch) == 12
     assert len({c.plan.nodes["train"].key for c in arch}) == 12
     assert {c.seed for c in cells if c.table == "harsh_statistics"} == {5}

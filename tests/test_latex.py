@@ -61,8 +61,9 @@ def test_dataset_groups_span_their_metric_columns():
     assert r"\cmidrule(lr){2-4}\cmidrule(lr){5-7}\cmidrule(lr){8-10}" in _tex()
     assert lines[1] == r" & ADE & FDE & Coll. \% & ADE & FDE & Coll. \% & ADE & FDE & Coll. \% \\"
     assert all(_cells(line) == len(spec) for line in lines)  # every line fills the spec exactly
-    blind, ours, paper = lines[2:5]  # a column is one number wide: the paper's on a small line below
-    assert blind.startswith("Blind & --") and ours.startswith(r"bev\_planner & \textbf{1.05 $\pm$ 0.07} & ")
+    blind, linear, ours, paper = lines[2:6]  # a column is one number wide: the paper's on a small line below
+    assert blind.startswith("Blind & --") and linear.startswith("Blind, linear & --")
+    assert ours.startswith(r"bev\_planner & \textbf{1.05 $\pm$ 0.07} & ")
     assert paper.startswith(r"\quad{\footnotesize paper} & {\footnotesize (1.14)} & {\footnotesize (2.16)}")
 
 

@@ -55,9 +55,10 @@ def test_architecture_end_to_end_then_rerun_computes_nothing(tmp_path, monkeypat
     monkeypatch.chdir(tmp_path)
     overrides = ["+table=architecture", *SMOKE]
     result = sweep(overrides)
-    assert not result.failed and len(result.logged) == 7
+    assert not result.failed and len(result.logged) == 8
     cache = Cache(tmp_path / "cache")
-    assert result.counts.stages == 3 + 6 + 1 + 14 == count(cache, "computed")  # stores, models, blind fit, evaluations
+    # stores, models, the two blind fits, evaluations
+    assert result.counts.stages == 3 + 6 + 2 + 16 == count(cache, "computed")
     stores = [Store(p / "store") for p in (cache.root / "prepare").iterdir() if p.is_dir()]
     assert sorted(len(s) for s in stores) == [8, 8, 16]
 
@@ -75,20 +76,20 @@ def test_architecture_end_to_end_then_rerun_computes_nothing(tmp_path, monkeypat
 
     before = len(cache.events())
     again = sweep(overrides)
-    assert again.skipped == 7 and not again.logged and again.counts.stages == 0
+    assert again.skipped == 8 and not again.logged and again.counts.stages == 0
     assert not [e for e in cache.events()[before:] if e["event"] in ("started", "computed")]
-    assert len(runs(tmp_path, "architecture")[1]) == 7  # no duplicate cell
+    assert len(runs(tmp_path, "architecture")[1]) == 8  # no duplicate cell
 
     # the single-run command with the settings of a row is that row's cache entry
     from selfd.cli.evaluate import command as evaluate_main
     from selfd.cli.train import command as train_main
     folder = train_main(["source=nuscenes_boston", "model=bev_multi", *SMOKE])
     row = next(c for c in expand(overrides) if c.row == "bev_command_speed")
-    assert folder.name == row.plan.nodes["train"].key and count(cache, "computed") == 24
+    assert folder.name == row.plan.nodes["train"].key and count(cache, "computed") == 27
     metrics = evaluate_main([f"checkpoint={folder.name[:8]}", "target=nuscenes_singapore", *SMOKE,
                              f"out={tmp_path / 'm.json'}"])
     assert metrics["all"]["n"] == 8 and json.loads((tmp_path / "m.json").read_text()) == metrics
-    assert count(cache, "computed", "evaluate") == 14  # that evaluation was a row's too
+    assert count(cache, "computed", "evaluate") == 16  # that evaluation was a row's too
     assert f"checkpoint: {folder / 'model.pt'}" in capsys.readouterr().out
 
 

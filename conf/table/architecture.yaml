@@ -15,7 +15,8 @@ cell: supervised
 seeded: true
 overrides: [source=nuscenes_boston, 'targets=[nuscenes_singapore,nuscenes_boston]']
 rows:                        # the bev_* rows use the default model, bev_multi (SelfD's planner)
-  blind: [table.cell=blind]    # control: per-command regression on speed, no image (not in the paper)
+  blind: [table.cell=blind]                  # control: the strongest blind (speed + command, no image), chosen by CV on train
+  blind_linear: [table.cell=blind_linear]  # control: the per-command linear fit on speed (a weaker blind)
   cil_baseline: [model=cil]
   bev_none: [model.use_command=false, model.use_speed=false]
   bev_command: [model.use_command=true, model.use_speed=false]

@@ -8,7 +8,8 @@ seeded: true
 # targets: data.harsh_targets, the three targets and (embedded world) their relit day / night twins
 overrides: [source=nuscenes_boston, 'targets=${data.harsh_targets}', labeler=whatif_uniform]
 rows:
-  blind: [table.cell=blind]      # control: per-command regression on speed, no image
+  blind: [table.cell=blind]                  # control: the strongest blind (speed + command, no image), chosen by CV on train
+  blind_linear: [table.cell=blind_linear]  # control: the per-command linear fit on speed (a weaker blind)
   bev_planner: [table.cell=supervised]
   grey_bev_planner: [table.cell=supervised, eval_image=grey]  # control: the same weights, every image mid-grey
   pretrained: [selfd.evaluate=pretrained]

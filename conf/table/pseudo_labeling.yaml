@@ -9,7 +9,8 @@ cell: selfd
 seeded: true
 overrides: [source=nuscenes_boston, 'targets=[nuscenes_singapore,argoverse,waymo,nuscenes_boston]']
 rows:
-  blind: [table.cell=blind]                      # control: per-command regression on speed, no image
+  blind: [table.cell=blind]                      # control: the strongest blind (speed + command, no image), chosen by CV on train
+  blind_linear: [table.cell=blind_linear]        # control: the per-command linear fit on speed (a weaker blind)
   bev_planner: [table.cell=supervised]           # the teacher itself (shared by every row)
   grey_bev_planner: [table.cell=supervised, eval_image=grey]  # control: the same weights, every image mid-grey
   pretrained_vo: [labeler=vo, selfd.evaluate=pretrained]

@@ -48,7 +48,8 @@ METRIC_LABELS = {"ade": "ADE", "fde": "FDE", "coll": "Coll. %", "sr": "SR %", "r
                  # Table 5's failed episodes by cause (counts per seed)
                  "collision": "collision", "off_route": "off route", "timeout": "timeout", "stuck": "stopped"}
 METRIC_ORDER = list(METRIC_LABELS)
-ROW_LABELS = {"blind": "Blind (speed + command regression, no image)"}  # rows the paper does not have
+ROW_LABELS = {"blind": "Blind (the strongest fit on speed + command, chosen by CV; no image)",  # rows the
+              "blind_linear": "Blind, linear (per-command linear fit on speed; no image)"}  # paper does not have
 GREY_PREFIX = "grey_"  # a row's control twin grey_<row>: its weights evaluated on mid-grey images
 
 

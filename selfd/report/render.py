@@ -155,6 +155,22 @@ def setting_notes(profile: str, data: str, runs: pd.DataFrame,
     return notes
 
 
+def blind_note(runs: pd.DataFrame, row: str = "blind") -> str:
+    """Which member of the blind family won in each seed and every candidate's mean
+    cross-validated ADE (metrics blind/chosen/<member> and blind/cv/<candidate>), or ""."""
+    mine = runs[runs["tags.row"] == row] if "tags.row" in runs else runs.iloc[:0]
+    chosen = mine.filter(like="metrics.blind/chosen/").notna()
+    cv = mine.filter(like="metrics.blind/cv/").mean().dropna().sort_values()
+    if chosen.empty or not chosen.any().any() or cv.empty:
+        return ""
+    won = chosen.sum()[lambda n: n > 0].sort_values(ascending=False)
+    wins = ", ".join(f"{c.rsplit('/', 1)[1]} in {int(n)} seed(s)" for c, n in won.items())
+    scores = ", ".join(f"{c.rsplit('/', 1)[1]} {v:.3f}" for c, v in cv.items())
+    return (f"Blind control ({row}): in each seed the member of its family with the lowest 5-fold "
+            f"scene-grouped cross-validated ADE on the source's train split (never a val split): {wins}. "
+            f"Mean CV ADE (m) per candidate: {scores}.")
+
+
 def cpu_note(runs: pd.DataFrame) -> str:
     """A warning where these runs' stages were computed on more than one CPU model (their tags
     stage_cpus): the same stage key trains other weights on another CPU, so rows paired across

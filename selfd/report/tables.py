@@ -9,7 +9,7 @@ from selfd.report import paper as paper_tables
 from selfd.report.aggregate import REPORT_ROW, group_runs, groups, runs_to_long, summarize
 from selfd.report.grid import build_grid, choose_columns
 from selfd.report.latex import NEEDS, caption, comment, latex_table, setting_note, tex_text
-from selfd.report.render import MARKDOWN, grid_frame, header_line, legend, setting_notes
+from selfd.report.render import MARKDOWN, blind_note, grid_frame, header_line, legend, setting_notes
 from selfd.report.table_conf import TableSpec
 
 
@@ -57,6 +57,7 @@ def _group_section(spec: TableSpec, paper: dict, runs: pd.DataFrame, profile: st
     grid = build_grid(spec, stats, cells, _with_variants(rows, runs), columns)
     header = header_line(profile, data, runs)
     notes = setting_notes(profile, data, runs, spec.setting_skip) + ([spec.note] if spec.note else [])
+    notes += [b] if (b := blind_note(runs)) else []
     md = [f"## profile {profile} · data {data}", "", f"**{header}**", ""]
     for note in notes + variants:
         md += [f"> **Note.** {note}", ""]

@@ -19,9 +19,12 @@ from selfd.stages.odometry import odometry_config
 from selfd.sweep.build import CellPlan, evaluate_targets, prepare_node, source_node, train_node
 
 STUDENTS = ("pretrained", "finetuned")
-# the blind control: linear in speed per command; degree 2 scored worse on the source's own val
-# split (it extrapolates badly to faster targets), and only the source may choose it
-BLIND = {"degree": 1, "samples_per_term": 10}
+# The blind control: the member of the family (selfd/evaluate/blind.py) that scene-grouped 5-fold
+# cross-validation on the source's train split finds best, simplest first; `blind_linear` is the
+# per-command linear fit alone (the blind row before issue 27), kept as a second row.
+BLIND_CANDIDATES = ("poly1", "poly2", "poly3", "knn5", "knn10", "knn20", "knn40", "knn80", "mlp64")
+BLIND = {"candidates": list(BLIND_CANDIDATES), "folds": 5, "samples_per_term": 10}
+BLIND_LINEAR = BLIND | {"candidates": ["poly1"]}
 
 
 def label_node(plan: CellPlan, cfg: dict, frames: Node, teacher: Node | None, source: Node, label: str) -> Node:
@@ -85,8 +88,20 @@ def fixmatch(cfg: dict, name: str) -> CellPlan:
     return evaluate_targets(plan, cfg, model, name)
 
 
-def blind(cfg: dict, name: str) -> CellPlan:
+def _blind(cfg: dict, name: str, fit: dict) -> CellPlan:
     plan = CellPlan()
     source = source_node(plan, cfg)
-    model = plan.add("blind", Node("blind", dict(BLIND), {"data": source.ref}, label=f"fit {name}"))
+    model = plan.add("blind", Node("blind", fit | {"seed": cfg["seed"]}, {"data": source.ref}, label=f"fit {name}"))
+    plan.metrics["blind"] = model  # blind/cv/<candidate>: each member's cross-validated ADE
+    plan.artifacts.append((model, "blind.json"))
     return evaluate_targets(plan, cfg, model, name)
+
+
+def blind(cfg: dict, name: str) -> CellPlan:
+    """The strongest blind: the cross-validated member of the family."""
+    return _blind(cfg, name, BLIND)
+
+
+def blind_linear(cfg: dict, name: str) -> CellPlan:
+    """The per-command linear fit on speed alone (a weaker blind, for comparison)."""
+    return _blind(cfg, name, BLIND_LINEAR)
