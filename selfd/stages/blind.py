@@ -5,9 +5,8 @@ If a trained planner scores no better than this, it does not use the image (the 
 Config: {"candidates" (e.g. poly1 .. poly3, knn5 .. knn80, mlp64), "folds", "samples_per_term",
 "seed"}. Inputs: "data" (a prepare entry, the source's train split). Output: blind.json (the
 chosen member, every candidate's cross-validated ADE, the member's state, the frame size) and
-metrics.json (those ADEs). The
-evaluate stage takes this entry as its "checkpoint": BlindPlanner follows the planner protocol
-and ignores the image.
+metrics.json (those ADEs). The evaluate stage takes this entry as its "checkpoint": BlindPlanner
+follows the planner protocol and ignores the image.
 """
 from __future__ import annotations
 

@@ -4,6 +4,7 @@ runs or MLflow gets a run (not a TypeError in cells.py or a FAILED cell from a w
 from __future__ import annotations
 
 import dataclasses
+import functools
 import types
 import typing
 
@@ -45,8 +46,8 @@ def fits(value, hint) -> bool:
         return not isinstance(value, bool) and value in args
     if origin is dict:
         return isinstance(value, dict) and all(fits(v, args[1]) for v in value.values())
-    if typing.get_origin(hint) is tuple:
-        args = [a for a in typing.get_args(hint) if a is not Ellipsis]
+    if origin is tuple:
+        args = [a for a in args if a is not Ellipsis]
         return isinstance(value, (list, tuple)) and all(fits(v, args[min(i, len(args) - 1)])
                                                         for i, v in enumerate(value))
     if hint is int:
@@ -84,8 +85,14 @@ def type_name(hint) -> str:
     return _NAMES.get(hint, getattr(hint, "__name__", str(hint)))
 
 
+@functools.cache
+def _hints(cls) -> dict:
+    """A class's field types with their Annotated bounds (read once: every cell is checked)."""
+    return typing.get_type_hints(cls, include_extras=True)
+
+
 def _check(values: dict, cls, prefix: str) -> None:
-    hints = typing.get_type_hints(cls, include_extras=True)
+    hints = _hints(cls)
     for field in dataclasses.fields(cls):
         if field.name not in values:
             continue

@@ -97,7 +97,8 @@ def _client(uri: str):
     os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")  # a benchmark suite phones no one
     logging.getLogger("mlflow.store.db.utils").setLevel(logging.WARNING)  # one line per worker
     if uri.startswith(("http://", "https://")):  # a tracking server: probed once per process
-        check_database(uri)
+        from selfd.tracking.server import check_server
+        check_server(uri)
     from mlflow.tracking import MlflowClient
     if (db := sqlite_path(uri)) is None or uri in _opened:
         return MlflowClient(tracking_uri=uri)
@@ -120,10 +121,9 @@ def _retry(uri: str, call, *args, **kwargs):
             with _store(uri):
                 return call(*args, **kwargs)
         except TrackingError as exc:  # MlflowException wraps the OperationalError
-            waited = time.monotonic() - start
             if "database is locked" not in str(exc):
                 raise
-            if waited + pause > BUSY_WAIT_S:
+            if (waited := time.monotonic() - start) + pause > BUSY_WAIT_S:
                 raise TrackingError(f"{sqlite_path(uri) or uri}: database is locked: other processes kept it "
                                     f"busy for {waited:.0f} s (selfd waits up to {BUSY_WAIT_S:g} s)") from exc
             time.sleep(pause)
