@@ -61,12 +61,13 @@ closed_loop:                 # Table 5 (selfd/sweep/closed_loop_cells.py); overr
   train_town: town1          # labelled data (train weathers) and the teacher
   test_town: town2           # the routes driven and the labelled split of open-loop ADE / FDE
   unlabelled: null           # towns whose unlabelled frames a SelfD row pseudo-labels (null: no SelfD)
+  policy: planner            # planner (trained by the row) | expert (the world's expert: no training, the upper bound)
   samples: ${profile.closed_loop.samples}    # per town and split: train | unlabelled | val
   recovery: ${profile.closed_loop.recovery}  # share of recovery scenes (expert noise injection) in train | unlabelled
   labels: ${profile.closed_loop.labels}      # the recovery scenes' labels: driven | centre (the route's centre line)
   points_loss: ${profile.closed_loop.points_loss}  # weight of the image-point loss (train.lambda_points); null: none
   epochs: ${oc.select:profile.closed_loop.epochs,null}  # Table 5's training epochs (null: the profile's)
-  routes: ${profile.closed_loop.routes}      # the test town's first n fixed routes ...
+  routes: ${profile.closed_loop.routes}      # the test town's first n fixed routes (NoCrash: 25; more drawn alike) ...
   weathers: ${profile.closed_loop.weathers}  # ... each in these weathers (null: all four)
   record: ${profile.closed_loop.record}      # the first n successes and n failures get an mp4 and a top-down PNG
   episode: ${profile.closed_loop.episode}    # ClosedLoopConfig fields (+profile.closed_loop.episode.<field>=...)

@@ -15,9 +15,9 @@ from selfd.core.camera import Camera
 from selfd.data.schema import FORWARD, LEFT, RIGHT
 from selfd.errors import SelfdError
 from selfd.evaluate import carla_backend as cb
-from selfd.evaluate.closed_loop import (ClosedLoopConfig, EpisodeResult, ExpertPolicy, RouteMonitor,
+from selfd.evaluate.closed_loop import (SITUATIONS, ClosedLoopConfig, EpisodeResult, ExpertPolicy, RouteMonitor,
                                         collisions_per_10km, planner_policy, run_episode,
-                                        score_trace, summarize)
+                                        score_trace, situation, summarize)
 from selfd.evaluate.controller import Controller, ControllerConfig, fit_circle, pursuit_steer, target_speed
 from selfd.evaluate.suites import (NOCRASH_REGULAR, load_town, make_routes, pick_records, route_length,
                                    run_suite, suite_samples)
@@ -95,6 +95,22 @@ def test_expert_waypoints_through_the_controller_succeed(town, commands):
     assert res.route_completion == 100.0 and res.distance > 0.9 * res.route_length
     offsets = [np.hypot(*(res.route - xy).T).min() for xy in res.ego[:, :2]]
     assert max(offsets) < 0.6  # tracks the route centre line (lane half-width 1.75 m)
+    assert set(res.seconds) <= set(SITUATIONS) and res.seconds["junction"] > 0 and "lead" not in res.seconds
+    assert sum(res.seconds.values()) == pytest.approx(res.duration) and res.failure is None
+
+
+def test_situation_junction_then_lead_then_straight():
+    def world(s, entries, others):
+        path = types.SimpleNamespace(maneuvers=[types.SimpleNamespace(s_entry=a, s_exit=a + 12.0) for a in entries])
+        return types.SimpleNamespace(drivers=[types.SimpleNamespace(s=s, path=path)],
+                                     others=np.array(others, dtype=float).reshape(-1, 5),
+                                     state=np.array([[0.0, 0.0, np.pi / 2, 5.0]]))
+    car_ahead = [[0.5, 12.0, np.pi / 2, 4.5, 1.9]]  # 12 m ahead (heading +y), in the lane
+    assert situation(world(0.0, [8.0], car_ahead)) == "junction"  # 8 m before an intersection's entry
+    assert situation(world(0.0, [40.0], car_ahead)) == "lead"
+    assert situation(world(0.0, [40.0], [[4.0, 12.0, 0.0, 4.5, 1.9]])) == "straight"  # the next lane
+    assert situation(world(0.0, [40.0], [[0.0, -8.0, 0.0, 4.5, 1.9]])) == "straight"  # behind
+    assert situation(world(0.0, [], [])) == "straight"
 
 
 def test_stop_policy_times_out_with_no_progress(town):
@@ -117,10 +133,11 @@ def test_driving_into_a_parked_car_is_a_collision():
     town = replace(base, boxes=Boxes.concat([base.boxes, car]))
     res = run_episode(straight(6.0), town, route, DAY, CAMERA, seed=3)
     assert res.outcome == "collision" and not res.success
-    assert res.collisions == 1 and res.collision_kinds == {"parked": 1}
+    assert res.collisions == 1 and res.collision_kinds == {"parked": 1} and res.failure == "collision_parked"
     assert 10.0 < res.distance < 30.0
     expert = run_episode(ExpertPolicy(), town, route, DAY, CAMERA, replace(FAST, max_stopped_s=2.0), seed=3)
     assert expert.outcome == "stuck" and expert.collisions == 0  # the expert stops behind it
+    assert expert.failure == "stuck" and sum(expert.stopped.values()) >= 2.0
 
 
 def test_policy_rate_and_bad_policy_output(town):
@@ -196,6 +213,14 @@ def test_summarize_aggregates_episodes():
     assert out["sr"] == 50.0 and out["rc"] == pytest.approx(62.5)
     assert out["coll_per_10km"] == pytest.approx(1 / 1.0 * 10) and out["km"] == pytest.approx(1.0)
     assert out["success"] == 2 and out["timeout"] == 1 and out["episodes"] == 4
+    # how and where the failures ended, and the share of each situation's time spent standing
+    hit = EpisodeResult("collision", False, 40.0, 300.0, 120.0, 1, 60.0, {"vehicle": 1}, "lead",
+                        {"lead": 10.0, "straight": 30.0}, {"lead": 4.0})
+    out = summarize([hit, ep("timeout", 10.0, 80.0, 0)])
+    assert out["collision_vehicle"] == 1 and out["collision_parked"] == 0
+    assert out["failed_lead"] == 1 and out["failed_straight"] == 0 and out["failed_junction"] == 0
+    assert out["stopped_lead"] == pytest.approx(40.0) and out["stopped_straight"] == 0.0
+    assert "stopped_junction" not in out  # no episode was at a junction
     with pytest.raises(SelfdError, match="no episodes"):
         summarize([])
 
@@ -242,8 +267,14 @@ def test_run_suite_rows_and_artefacts(tmp_path):
     wins = [row for row in out["rows"] if row["success"]][:1]
     losses = [row for row in out["rows"] if not row["success"]][:1]
     assert len(out["records"]) == len(wins + losses) >= 1
+    strip = ["failures.png"] if out["failures"] else []  # the first failure of each kind, from above
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
-        Path(r[k]).name for r in out["records"] for k in ("video", "topdown"))
+        [Path(r[k]).name for r in out["records"] for k in ("video", "topdown")] + strip)
+    assert [f["failure"] for f in out["failures"]] == list(dict.fromkeys(
+        row["failure"] for row in out["rows"] if row["failure"]))
+    assert all(rows[f["route"], f["weather"]]["failure"] == f["failure"] for f in out["failures"])
+    assert not strip or cv2.imread(str(tmp_path / "failures.png")) is not None
+    assert sum(out[k] for k in ("failed_junction", "failed_lead", "failed_straight")) == 4 - out["success"]
     for row in wins + losses:
         kind = "success" if row["success"] else "failure"
         assert Path(row["video"]).name == f"{kind}_town2_r{row['route']:02d}_{row['weather']}.mp4"
@@ -327,3 +358,12 @@ def test_closed_loop_curve_points_differ_by_labels_loss_and_gain():
            "recovery": 1.0, "routes": 10, "weathers": ["day_clear"], "seed": 0}
     new = old | {"labels": "centre", "points_loss": 20.0, "steer_kp": 1.4}
     assert _key(old).endswith("labels=driven points_loss=None kp=1.0") and _key(old) != _key(new)
+
+
+def test_more_routes_extend_the_suite():
+    """Routes beyond NoCrash's 25 are drawn alike: the first 25 of 50 are the 25 (issue 30)."""
+    more = make_routes(replace(NOCRASH_REGULAR, n_routes=50), "town2")
+    assert len(more) == 50 and more[:25] == make_routes(NOCRASH_REGULAR, "town2")
+    assert len({tuple(r) for r in more}) == 50
+    with pytest.raises(SelfdError, match="yields only"):
+        make_routes(replace(NOCRASH_REGULAR, n_routes=100000), "town2", tries=50)

@@ -32,7 +32,15 @@ def table_sweep(module_sweeps):
 
 def test_rows_share_one_teacher_and_train_on_town1_only():
     cells = {c.row: c for c in expand(TABLE)}
-    assert list(cells) == ["cil_baseline", "bev_planner", "selfd_town1", "selfd_town1_2"]
+    assert list(cells) == ["cil_baseline", "bev_planner", "selfd_town1", "selfd_town1_2", "oracle_target", "expert"]
+    expert = cells.pop("expert").plan  # the upper bound: the world's expert drives, nothing trains
+    assert list(expert.nodes) == ["closed_loop.town2"] and expert.metrics["town2"] == [expert.nodes["closed_loop.town2"]]
+    drive = expert.nodes["closed_loop.town2"]
+    assert not drive.inputs and drive.config["policy"] == "expert" and drive.config["size"] == [48, 32]
+    assert "policy" not in cells["bev_planner"].plan.nodes["closed_loop.town2"].config  # planners keep their keys
+    oracle = cells.pop("oracle_target").plan.nodes  # the ceiling: Town 2's own labelled split
+    assert oracle["train"].inputs["data"] == oracle["suite.town2.train"].ref
+    assert oracle["suite.town2.train"].config["towns"] == ["town2"] and oracle["suite.town2.train"].config["labelled"]
     teacher = cells["bev_planner"].plan.nodes["train"]
     for row in ("selfd_town1", "selfd_town1_2"):
         nodes = cells[row].plan.nodes
@@ -60,7 +68,7 @@ def test_rows_share_one_teacher_and_train_on_town1_only():
 
 def test_every_cell_has_its_numbers_and_artefacts(table_sweep):
     result, root = table_sweep
-    assert not result.failed and len(result.logged) == 4
+    assert not result.failed and len(result.logged) == 6
     conf = load_table_conf("closed_loop")
     columns = declared_columns(conf, BY_NAME["closed_loop"])
     assert {m for _, _, m in columns} == {"ade", "fde", "sr", "rc", "coll_per_10km", "collision", "off_route",
@@ -72,15 +80,20 @@ def test_every_cell_has_its_numbers_and_artefacts(table_sweep):
     for run in children:
         metrics = run.data.metrics
         assert run.info.status == "FINISHED"
+        expert = run.data.tags["row"] == "expert"  # drives only: no open-loop ADE
         for target, subset, metric in columns:
-            if subset != "dusk_rain":  # the smoke profile drives day_clear only
+            # the smoke profile drives day_clear only; a situation the one episode never met has no stopping share
+            if subset != "dusk_rain" and not metric.startswith("stopped_") and not (expert and metric in ("ade", "fde")):
                 assert metrics[f"{target}/{subset}/{metric}"] >= 0, (run.info.run_name, metric)
-        assert metrics["town2/day_clear/episodes"] == 1 and metrics["town2/all/n"] == 8
+        assert metrics["town2/day_clear/episodes"] == 1 and (expert or metrics["town2/all/n"] == 8)
+        assert sum(metrics[f"town2/all/failed_{s}"] for s in ("junction", "lead", "straight")) == \
+            1 - metrics["town2/all/success"]
         assert sum(metrics[f"town2/all/{o}"] for o in ("success", "collision", "timeout", "off_route", "stuck")) == 1
         names = {a.path for a in client.list_artifacts(run.info.run_id)}
         kind = "success" if metrics["town2/all/success"] else "failure"  # the one episode is recorded
         assert {"records.json", f"{kind}_town2_r00_day_clear.mp4", f"{kind}_town2_r00_day_clear_topdown.png",
-                "scenes.json"} <= names, names
+                "scenes.json", "failures.json"} <= names, names
+        assert ("failures.png" in names) == (kind == "failure")
 
     cache = Cache(root / "cache")
     cell = next(c for c in expand(TABLE) if c.row == "selfd_town1_2")
@@ -106,12 +119,12 @@ def test_rerun_computes_nothing_and_the_report_shows_the_table(table_sweep, tmp_
     cache = Cache(root / "cache")
     before = len(cache.events())
     again = sweep(TABLE)
-    assert again.skipped == 4 and not again.logged and again.counts.stages == 0
+    assert again.skipped == 6 and not again.logged and again.counts.stages == 0
     assert not [e for e in cache.events()[before:] if e["event"] in ("started", "computed")]
-    assert count(cache, "computed", "train") == 6  # cil, the teacher, two pre-trained and fine-tuned students
+    assert count(cache, "computed", "train") == 7  # cil, the teacher, two pre-trained and fine-tuned students, oracle
     build_report(f"sqlite:///{root / 'mlflow.db'}", tmp_path, profile="smoke")
     table = (tmp_path / "smoke" / "closed_loop.md").read_text()
-    assert "runs 4" in table and "selfd_town1_2" in table and "No runs yet" not in table
+    assert "runs 6" in table and "selfd_town1_2" in table and "No runs yet" not in table
     assert "Town 2 day_clear SR %" in table and "stopped" in table
     assert "## Recorded episodes" in table
     folder = tmp_path / "smoke" / "closed_loop"
@@ -119,6 +132,11 @@ def test_rerun_computes_nothing_and_the_report_shows_the_table(table_sweep, tmp_
         kinds = [k for k in ("success", "failure") if (folder / f"{row}_{k}.mp4").is_file()]
         assert len(kinds) == 1 and (folder / f"{row}_{kinds[0]}_topdown.png").is_file(), row
         assert f"](closed_loop/{row}_{kinds[0]}.mp4)" in table and f"](closed_loop/{row}_{kinds[0]}_topdown.png)" in table
+    assert "### Where episodes fail" in table and "hit the roadside" in table and "standing % behind a lead" in table
+    assert "### Ceilings" in table and "oracle_target: headroom" in table and "on SR %" in table
+    failed = [row for row in ("cil_baseline", "bev_planner") if (folder / f"{row}_failure.mp4").is_file()]
+    for row in failed:  # a failed episode: its kind's strip, linked
+        assert (folder / f"{row}_failures.png").read_bytes()[:4] == b"\x89PNG" and f"](closed_loop/{row}_failures.png)" in table
     index = (tmp_path / "index.md") if (tmp_path / "index.md").is_file() else tmp_path / "smoke" / "index.md"
     assert "SelfD (Town 1) drives better than the BEV planner" in index.read_text()
 

@@ -43,8 +43,13 @@ hours: [1.0, 3.0, 10.0]      # Fig. 7's x axis, 10x like the paper's 10 .. 100 h
                              # (shared); 1 h and 3 h add 14 + 41 clips' pre-training
 # Table 5 (closed_loop: 4 rows = 6 trainings, the union's pre-training twice as long, 2 labellings,
 # 4 x routes x weathers episodes): 1,600 Town 1 frames x 12 epochs is ~35-75 s per training on 2
-# cores (closed_loop_curve); all 25 Town 2 routes in the train weather and the unseen one are 50
-# episodes a row, driven in lockstep batches (~2-3 s an episode in the curve's runs). The timeout
+# cores (closed_loop_curve); the first 50 Town 2 routes in the train weather and the unseen one are
+# 100 episodes a row, driven in lockstep batches (~2 s an episode). Issue 30 sized them from the
+# variance of the committed 3 seeds x 25 routes (Table 5's power section): the rows' paired SR
+# differences vary little between routes and seeds beside an episode's own chance (sigma ~35
+# points), so resolution grows with seeds x routes; at 8 seeds x 50 routes the model predicts ~6
+# points over both weathers and ~8 per weather (<= 6 per weather needs ~10 seeds x 100 routes,
+# ~4.5 h of 2 cores). The first 25 routes are the ones of the 25-route table (make_routes). The timeout
 # (NoCrash: length / 2 m/s + 30 s, up to ~1950 steps, ~50 s) is cut to length / 4 m/s + 10 s (up
 # to ~920 steps, ~24 s; the expert averages 6.8 m/s), and standing for 20 s ends an episode.
 closed_loop:
@@ -55,7 +60,7 @@ closed_loop:
   recovery: 1.0              # share of train / unlabelled scenes with expert noise injection (CIL)
   labels: centre             # recovery labels: the route's centre line (issue 13: the driven plan reaches 60 % SR)
   points_loss: 20.0          # image-plane L1 of the planner's points, x 20 (issue 13: without it 0 % SR)
-  routes: 25
+  routes: 50
   weathers: [day_clear, dusk_rain]
   record: 1
   episode: {timeout_speed: 4.0, timeout_slack: 10.0, max_stopped_s: 20.0}

@@ -20,6 +20,7 @@ rows:
   selfd_town1: ['closed_loop.unlabelled=[town1]']
   selfd_town1_2: ['closed_loop.unlabelled=[town1,town2]']
   oracle_target: ['closed_loop.train_town=town2']  # ceiling: the same planner on Town 2's own labelled split
+  expert: ['closed_loop.policy=expert']             # upper bound: the world's expert (no training, no ADE)
 columns:
   - {target: town2, subset: all}
   - {target: town2, subset: day_clear, metrics: [sr, rc, coll_per_10km]}

@@ -34,6 +34,7 @@ from selfd.core.camera import Camera
 from selfd.core.input_size import check_input_size, input_size
 from selfd.data.schema import DT, K, to_ego_frame
 from selfd.errors import SelfdError
+from selfd.evaluate.strata import LANE_HALF, LEAD_RANGE, MOVING
 from selfd.evaluate.controller import Controller, ControllerConfig
 from selfd.world.appearance import Appearance, paint_boxes
 from selfd.world.render import Renderer
@@ -46,6 +47,11 @@ Policy = Callable[[np.ndarray, float, int], np.ndarray]  # (image HxWx3 uint8, s
 # A policy may also have batch(images (B, H, W, 3), speeds (B,), commands (B,)) -> (B, K, 2)
 Observer = Callable[[np.ndarray, np.ndarray, float, int], None]  # (image, waypoints, speed, command)
 OUTCOMES = ("success", "collision", "timeout", "off_route", "stuck")
+# how an episode failed: the collision by what the ego hit (moving vehicle, parked car, layout:
+# buildings, trees and poles beside the road, i.e. leaving the road), else the outcome
+FAILURES = ("collision_vehicle", "collision_parked", "collision_layout", "off_route", "timeout", "stuck")
+SITUATIONS = ("junction", "lead", "straight")  # where the ego is each step (situation())
+JUNCTION_AHEAD = 10.0  # m before an intersection's entry that count as at it (approaching it)
 ROUTE_STEP = 0.5  # metres between the monitor's route samples
 
 
@@ -164,6 +170,9 @@ class EpisodeResult:
     collisions: int  # events
     duration: float  # simulated seconds
     collision_kinds: dict = field(default_factory=dict)
+    situation: str = ""  # where it ended (SITUATIONS; "" where the backend does not say)
+    seconds: dict = field(default_factory=dict)  # simulated seconds per situation
+    stopped: dict = field(default_factory=dict)  # of those, seconds standing (speed < MOVING)
     steps: int = 0
     policy_seconds: float = 0.0  # wall time inside the policy
     sim_seconds: float = 0.0  # wall time of everything else (render, control, world, scoring)
@@ -173,11 +182,19 @@ class EpisodeResult:
     video: str | None = None
     topdown: str | None = None
 
+    @property
+    def failure(self) -> str | None:
+        """How it failed (FAILURES: a collision by the first thing hit); None on success."""
+        if self.success:
+            return None
+        return f"collision_{next(iter(self.collision_kinds), 'vehicle')}" if self.outcome == "collision" else self.outcome
+
     def row(self) -> dict:
         """The scalar fields, for tables and tracking."""
+        dicts = {"collisions": self.collision_kinds, "seconds": self.seconds, "stopped_s": self.stopped}
         out = {f.name: getattr(self, f.name) for f in fields(self)
-               if f.name not in ("ego", "contact", "route", "collision_kinds")}
-        return out | {f"collisions_{k}": v for k, v in self.collision_kinds.items()}
+               if f.name not in ("ego", "contact", "route", "collision_kinds", "seconds", "stopped")}
+        return out | {"failure": self.failure} | {f"{p}_{k}": v for p, d in dicts.items() for k, v in d.items()}
 
 
 def summarize(results: Sequence[EpisodeResult]) -> dict:
@@ -189,7 +206,41 @@ def summarize(results: Sequence[EpisodeResult]) -> dict:
     return dict(sr=100.0 * float(np.mean([r.success for r in results])),
                 rc=float(np.mean([r.route_completion for r in results])),
                 coll_per_10km=collisions_per_10km(events, metres), collisions=events, km=metres / 1000,
-                episodes=len(results), **{o: sum(r.outcome == o for r in results) for o in OUTCOMES})
+                episodes=len(results), **{o: sum(r.outcome == o for r in results) for o in OUTCOMES},
+                **failure_counts(results), **stopping(results))
+
+
+def failure_counts(results: Sequence[EpisodeResult]) -> dict:
+    """Failed episodes by how (the FAILURES not among OUTCOMES: what a collision hit) and by where
+    they ended ("failed_<situation>")."""
+    failed = [r for r in results if not r.success]
+    return ({f: sum(r.failure == f for r in failed) for f in FAILURES if f not in OUTCOMES}
+            | {f"failed_{s}": sum(r.situation == s for r in failed) for s in SITUATIONS})
+
+
+def stopping(results: Sequence[EpisodeResult]) -> dict:
+    """"stopped_<situation>": % of the episodes' time in a situation spent standing (pooled over
+    episodes; absent where no episode was in it): whether a planner stops where the expert does."""
+    out = {}
+    for s in SITUATIONS:
+        total = sum(r.seconds.get(s, 0.0) for r in results)
+        if total > 0:
+            out[f"stopped_{s}"] = 100.0 * sum(r.stopped.get(s, 0.0) for r in results) / total
+    return out
+
+
+def situation(world: TrafficWorld) -> str:
+    """Where the ego is (SITUATIONS): at a junction (from JUNCTION_AHEAD before an intersection of
+    its route to its exit), else behind a lead vehicle (a moving vehicle's centre within
+    LEAD_RANGE ahead in the ego's lane, as the lead stratum of selfd/evaluate/strata.py), else
+    on a straight, free road."""
+    d = world.drivers[0]
+    if any(m.s_entry - JUNCTION_AHEAD <= d.s <= m.s_exit for m in d.path.maneuvers):
+        return "junction"
+    others, (x, y, yaw) = world.others, world.state[0, :3]
+    dx, dy = others[:, 0] - x, others[:, 1] - y
+    ahead, side = np.cos(yaw) * dx + np.sin(yaw) * dy, -np.sin(yaw) * dx + np.cos(yaw) * dy
+    return "lead" if np.any((ahead > 0) & (ahead <= LEAD_RANGE) & (np.abs(side) <= LANE_HALF)) else "straight"
 
 
 # ---- policies ----
@@ -338,6 +389,7 @@ class _Drive:
             policy.start_episode(world)
         self.ego, self.contact, self.plan, self.pose = [world.ego], [False], None, None
         self.policy_s = self.sim_s = 0.0
+        self.seconds, self.stopped, self.where = Counter(), Counter(), ""
 
     @property
     def due(self) -> bool:
@@ -365,11 +417,15 @@ class _Drive:
         self.monitor.update(w.time, w.ego[:2], float(w.ego[3]), touch)
         self.ego.append(w.ego)
         self.contact.append(touch is not None)
+        self.where = situation(w)
+        self.seconds[self.where] += w.dt
+        self.stopped[self.where] += w.dt if w.ego[3] < MOVING else 0.0
         self.sim_s += time.perf_counter() - t0
         return self.monitor.outcome is not None
 
     def result(self) -> EpisodeResult:
-        return EpisodeResult(**self.monitor.scores(), steps=len(self.ego) - 1, policy_seconds=self.policy_s,
+        return EpisodeResult(**self.monitor.scores(), situation=self.where, seconds=dict(self.seconds),
+                             stopped=dict(self.stopped), steps=len(self.ego) - 1, policy_seconds=self.policy_s,
                              sim_seconds=self.sim_s, ego=np.array(self.ego), contact=np.array(self.contact),
                              route=self.monitor.route)
 

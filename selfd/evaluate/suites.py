@@ -33,8 +33,8 @@ from tqdm import tqdm
 from selfd.core.camera import Camera
 from selfd.data.schema import COMMANDS, DT, FORWARD, K, Sample
 from selfd.errors import SelfdError
-from selfd.evaluate.closed_loop import (ClosedLoopConfig, Episode, EpisodeResult, Policy, painted_scene,
-                                        run_episodes, summarize)
+from selfd.evaluate.closed_loop import (FAILURES, ClosedLoopConfig, Episode, EpisodeResult, Policy,
+                                        painted_scene, run_episodes, summarize)
 from selfd.world.appearance import Appearance, get_palette
 from selfd.world.generate import SIM_DT, WARMUP_S, future_agents, moving_boxes, stable_seed, waypoints
 from selfd.world.recovery import RecoveryNoise, simulate_recovery
@@ -76,7 +76,7 @@ class Suite:
     name: str
     towns: tuple[SuiteTown, ...]
     weathers: tuple[SuiteWeather, ...]
-    n_routes: int = 25
+    n_routes: int = 25  # NoCrash's; a table may ask for more, drawn the same way (make_routes)
     route_length: tuple[float, float] = (250.0, 500.0)  # metres
     fov_deg: float = 90.0  # LBC's front camera
     mount_height: float = 1.4
@@ -136,23 +136,29 @@ def route_length(lanes: LaneGraph, route: list[int]) -> tuple[float, list[int]]:
 
 def make_routes(suite: Suite, town: str, tries: int = 2000) -> list[list[int]]:
     """The town's n_routes fixed routes: random walks (no U-turns, no edge twice) whose length
-    falls in suite.route_length and that turn at least once; deterministic from the town."""
+    falls in suite.route_length and that turn at least once; deterministic from the town, and the
+    first n of a longer list are the n (more routes extend the suite; issue 30)."""
+    return [list(r) for r in _routes(suite, town, tries)]
+
+
+@lru_cache(maxsize=16)
+def _routes(suite: Suite, town: str, tries: int) -> tuple[tuple[int, ...], ...]:
     st = suite.town(town)
     _, lanes = load_town(st.config)
     lo, hi = suite.route_length
     rng = np.random.default_rng(stable_seed("routes", st.config.seed, lo, hi))
-    routes: list[list[int]] = []
+    routes: list[tuple[int, ...]] = []
     for _ in range(tries):
         if len(routes) == suite.n_routes:
-            return routes
+            return tuple(routes)
         route = [int(rng.integers(len(lanes)))]
         while (length := route_length(lanes, route))[0] < lo:
             options = [int(o) for o in lanes.options(route[-1]) if int(o) not in route]
             if not options:
                 break
             route.append(int(rng.choice(options)))
-        if lo <= length[0] <= hi and any(c != FORWARD for c in length[1]) and route not in routes:
-            routes.append(route)
+        if lo <= length[0] <= hi and any(c != FORWARD for c in length[1]) and tuple(route) not in routes:
+            routes.append(tuple(route))
     raise SuiteError(f"suite {suite.name}: town {town} yields only {len(routes)} of {suite.n_routes} "
                      f"routes {lo:g}-{hi:g} m long with a turn; widen route_length")
 
@@ -167,7 +173,9 @@ def run_suite(policy: Policy, suite: Suite, town: str = "town2", image_size: tup
     artefacts_dir, the first `record` successful and the first `record` failed episodes (route,
     then weather order) get an mp4 and a top-down PNG there; their rows carry the file paths
     ("video", "topdown") and "records" lists them ({"kind": success | failure, "route",
-    "weather", "outcome", "video", "topdown"})."""
+    "weather", "outcome", "video", "topdown"}). "failures": the first failed episode of each kind
+    (FAILURES; {"failure", "route", "weather", "situation", "route_completion", "index"}), drawn
+    from above side by side in artefacts_dir/FAILURE_STRIP where episodes are recorded."""
     cfg = cfg or ClosedLoopConfig()
     st = suite.town(town)
     chosen = [suite.weather(w) for w in weathers] if weathers else list(suite.weathers)
@@ -187,13 +195,23 @@ def run_suite(policy: Policy, suite: Suite, town: str = "town2", image_size: tup
             log.writer.release()
         records = {i: _keep(logs[i], results[i], town, jobs[i][0], jobs[i][2], tw, Path(artefacts_dir))
                    for i in (pick_records(results, record) if tmp else [])}
+    failures = [dict(failure=f, route=jobs[i][0], weather=jobs[i][2].name, situation=results[i].situation,
+                     route_completion=results[i].route_completion, index=i)
+                for f, i in first_failures(results).items()]
+    if artefacts_dir is not None and record > 0 and failures:
+        strip = [(f"{f['failure']}: r{f['route']:02d} {f['weather']} at {f['situation'] or '?'}", results[f["index"]])
+                 for f in failures]
+        plot_failures(strip, tw, Path(artefacts_dir) / FAILURE_STRIP)
     rows = [dict(town=town, route=r, weather=w.name, unseen_weather=not w.train, **res.row())
             | {k: records[i][k] for k in ("video", "topdown") if i in records}
             for i, ((r, _, w), res) in enumerate(zip(jobs, results))]
     out = summarize(results)
     out["by_weather"] = {w.name: summarize([res for (_, _, ww), res in zip(jobs, results) if ww == w])
                          for w in chosen}
-    return out | {"rows": rows, "records": list(records.values())}
+    return out | {"rows": rows, "records": list(records.values()), "failures": failures}
+
+
+FAILURE_STRIP = "failures.png"  # in artefacts_dir: the first failed episode of each kind from above
 
 
 @contextmanager
@@ -353,7 +371,39 @@ def plot_topdown(result: EpisodeResult, town: Town, path: str | Path, title: str
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(6, 6), dpi=100)
-    ax = fig.add_subplot()
+    draw_topdown(fig.add_subplot(), result, town, f"{title} {result.outcome}")
+    return _save(fig, path)
+
+
+def plot_failures(failures: list[tuple[str, EpisodeResult]], town: Town, path: str | Path) -> str:
+    """One PNG strip of top-down panels, one per (title, failed episode)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4 * len(failures), 4.4), dpi=90)
+    for i, (title, result) in enumerate(failures):
+        draw_topdown(fig.add_subplot(1, len(failures), i + 1), result, town, title, legend=i == 0)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def first_failures(results: list[EpisodeResult]) -> dict[str, int]:
+    """{failure kind: index of the first episode that failed that way} (FAILURES order)."""
+    first: dict[str, int] = {}
+    for i, r in enumerate(results):
+        if r.failure is not None:
+            first.setdefault(r.failure, i)
+    return {f: first[f] for f in FAILURES if f in first}
+
+
+def _save(fig, path: str | Path) -> str:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    return str(path)
+
+
+def draw_topdown(ax, result: EpisodeResult, town: Town, title: str = "", legend: bool = True) -> None:
+    """The town's roads, the route, the driven path and where it collided, on `ax`."""
     for line in town.graph.polylines:
         ax.plot(line[:, 0], line[:, 1], color="0.85", lw=6, solid_capstyle="round", zorder=0)
     route, ego = result.route, result.ego
@@ -366,9 +416,6 @@ def plot_topdown(result: EpisodeResult, town: Town, path: str | Path, title: str
         ax.plot(hits[:, 0], hits[:, 1], "kx", ms=10, mew=2, label="collision")
     lo, hi = np.minimum(route.min(0), ego[:, :2].min(0)) - 25, np.maximum(route.max(0), ego[:, :2].max(0)) + 25
     ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), aspect="equal", xlabel="x (m)", ylabel="y (m)",
-           title=f"{title} {result.outcome}, RC {result.route_completion:.0f} %".strip())
-    ax.legend(loc="best", fontsize=7)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    return str(path)
+           title=f"{title}, RC {result.route_completion:.0f} %".strip(" ,"))
+    if legend:
+        ax.legend(loc="best", fontsize=7)

@@ -23,10 +23,12 @@ from selfd.report.aggregate import resolve_variants
 from selfd.report.claims import NOT_RUN, Claim, Verdict, judge, registered_claims, resolution, table_groups
 from selfd.report.bars import plot_bars
 from selfd.report.ceilings import ceilings_section, headroom_line
+from selfd.report.failures import failures_section
 from selfd.report.claims_table import claims_rows, paper_data, plot_claims
 from selfd.report.curves import paper_hours, plot_hours_curve
 from selfd.report.episodes import closed_loop_records
 from selfd.report.paper import load_paper
+from selfd.report.power import power_section
 from selfd.report.strata import strata_section
 from selfd.report.table_conf import TABLE_DIR, TableSpec, load_specs
 from selfd.report.tables import TableReport, table_report
@@ -230,7 +232,8 @@ def build_report(uri: str, out: str | Path, table_dir: str | Path = TABLE_DIR,
         figures |= {figure.name} if figure else set()
         report = reports[spec.name] = table_report(spec, paper, runs=runs, figure=figure and figure.name)
         report.markdown += "".join("\n" + text for group, data in table_groups(report, pooled=False)
-                                   for section in (ceilings_section, strata_section)
+                                   for section in (ceilings_section, strata_section, power_section,
+                                                   failures_section)
                                    if (text := section(spec.name, group, data)))
         if spec.episodes:  # the recorded closed-loop episodes, linked (Table 5)
             report.markdown += "\n" + closed_loop_records(uri, runs, db_ids, out, folder=spec.name)

@@ -80,20 +80,21 @@ class TableClaims:
     metric: str = "ade"
     unit: str = "m"
     headline: tuple[str, str] | None = None   # (row, baseline) the strata section compares per stratum
+    sized_for: float | None = None   # the difference (in unit) the table is sized to resolve: its power section
 
 
 TABLE_CLAIMS: dict[str, TableClaims] = {}   # table -> its claims, in registration order
 
 
 def claims(table: str, baseline: str | Callable | None = None, subset: str = "all", metric: str = "ade",
-           unit: str = "m", headline: tuple[str, str] | None = None):
+           unit: str = "m", headline: tuple[str, str] | None = None, sized_for: float | None = None):
     """Register a table's claims: decorates fn(claim) -> [Claim, ...], where claim(text, check,
     gate=False) makes a Claim of `table`. A table registers once."""
     def register(fn):
         if table in TABLE_CLAIMS:
             raise ValueError(f"claims of table {table!r} registered twice")
         TABLE_CLAIMS[table] = TableClaims(table, tuple(fn(partial(Claim, table))), baseline, subset, metric, unit,
-                                         headline)
+                                         headline, sized_for)
         return fn
     return register
 
@@ -491,7 +492,7 @@ def _hours(claim) -> list[Claim]:
     ]
 
 
-@claims("closed_loop", baseline="bev_planner", metric="sr", unit="points")
+@claims("closed_loop", baseline="bev_planner", metric="sr", unit="points", sized_for=6.0)  # issue 30: per weather
 def _closed_loop(claim) -> list[Claim]:
     return [
         # Table 5 (closed loop, CARLA; ours: the embedded world's Town 1 -> Town 2, NoCrash-style).

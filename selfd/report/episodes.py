@@ -18,6 +18,7 @@ from selfd.tracking import fetch_artifact
 
 INDEX = "records.json"        # the stage's list of recorded episodes, and ours in the table's folder
 KINDS = {"video": ".mp4", "topdown": "_topdown.png"}
+FAILURES, STRIP = "failures.json", "failures.png"  # the stage's first failure of each kind, from above
 
 
 def _picked(runs: pd.DataFrame) -> list[dict]:
@@ -39,14 +40,29 @@ def fetch_records(uri: str, runs: pd.DataFrame, out: Path, folder: str) -> list[
             if all(fetch_artifact(uri, run_id, rec[k], folder / name) for k, name in names.items()):
                 found.append(rec | names | {"row": row, "seed": int(run["seed"]), "run_id": run_id})
         index.unlink()
+        found += _strip(uri, run_id, row, int(run["seed"]), folder)
     if found:
         with atomic_write(folder / INDEX) as f:
             f.write(json.dumps(found, indent=1))
     return found
 
 
+def _strip(uri: str, run_id: str, row: str, seed: int, folder: Path) -> list[dict]:
+    """[the row's failure strip as a record {"kind": "failures", "strip", "episodes"}], or []."""
+    listing = fetch_artifact(uri, run_id, FAILURES, folder / f".{row}-{FAILURES}")
+    if listing is None:
+        return []
+    episodes = json.loads(listing.read_text())["episodes"]
+    listing.unlink()
+    name = f"{row}_{STRIP}"
+    if not episodes or fetch_artifact(uri, run_id, STRIP, folder / name) is None:
+        return []
+    return [{"kind": "failures", "row": row, "seed": seed, "run_id": run_id, "strip": name, "episodes": episodes}]
+
+
 def records_section(records: list[dict], folder: str) -> str:
     """Markdown: a line per recorded episode with links to its mp4 and top-down PNG."""
+    strips, records = [r for r in records if r["kind"] == "failures"], [r for r in records if r["kind"] != "failures"]
     if not records:
         return ""
     lines = ["## Recorded episodes", "",
@@ -58,6 +74,12 @@ def records_section(records: list[dict], folder: str) -> str:
         rc = f"{r['route_completion']:.0f} %" if "route_completion" in r else ""
         lines.append(f"| {r['row']} | {r['kind']}: route {r['route']:02d}, {r['weather']}, seed {r['seed']} | "
                      f"{r['outcome']} | {rc} | [mp4]({folder}/{r['video']}) | [png]({folder}/{r['topdown']}) |")
+    if strips:
+        lines += ["", "The first failed episode of each kind per row (its lowest seed), side by side from above:", ""]
+    for r in strips:
+        kinds = ", ".join(f"{e['failure']} (route {e['route']:02d}, {e['weather']}, at {e['situation'] or '?'})"
+                          for e in r["episodes"])
+        lines.append(f"- {r['row']}, seed {r['seed']}: [png]({folder}/{r['strip']}): {kinds}")
     return "\n".join(lines) + "\n"
 
 

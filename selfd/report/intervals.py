@@ -114,10 +114,11 @@ def pooled(worlds: list[tuple[Cell, Cell, bool]], draws: int = DRAWS, seed: int 
     return Interval(d, d - half * se, d + half * se, r, r - half * se_rel, r + half * se_rel, se, "world bootstrap")
 
 
-def gap_closed(row: Cell, base: Cell, ceiling: Cell, draws: int = DRAWS, seed: int = RNG_SEED) -> tuple:
+def gap_closed(row: Cell, base: Cell, ceiling: Cell, draws: int = DRAWS, seed: int = RNG_SEED,
+               sign: int = -1) -> tuple:
     """The share of the base-to-ceiling gap that `row` closes, (base − row) / (base − ceiling), with
     95 % bounds from one bootstrap of seeds and scenes shared by all three (paired cells); NaN
-    where the ceiling is no better than the base."""
+    where the ceiling is no better than the base (sign: −1 where lower is better, +1 higher)."""
     rng = np.random.default_rng(seed)
     n_seeds, n_scenes = base.values.shape
     seeds = counts(rng, n_seeds, draws) if n_seeds > 1 else np.ones((draws, 1))
@@ -125,7 +126,7 @@ def gap_closed(row: Cell, base: Cell, ceiling: Cell, draws: int = DRAWS, seed: i
     one, every = np.ones((1, n_seeds)), np.ones((1, n_scenes))
     full = [means(c, one, every)[0] for c in (row, base, ceiling)]
     m = [means(c, seeds, scenes) for c in (row, base, ceiling)]
-    if not full[1] - full[2] > 0:
+    if not sign * (full[2] - full[1]) > 0:
         return math.nan, math.nan, math.nan
     with np.errstate(divide="ignore", invalid="ignore"):
         share = (m[1] - m[0]) / (m[1] - m[2])

@@ -51,7 +51,13 @@ METRIC_LABELS = {"ade": "ADE", "fde": "FDE", "coll": "Coll. %", "sr": "SR %", "r
                  "speed_p90": "Speed p90", "stopped_share": "Stopped %", "turning_share": "Turning %",
                  "lead_share": "Lead vehicle %",
                  # Table 5's failed episodes by cause (counts per seed)
-                 "collision": "collision", "off_route": "off route", "timeout": "timeout", "stuck": "stopped"}
+                 "collision": "collision", "off_route": "off route", "timeout": "timeout", "stuck": "stopped",
+                 # ... how and where they failed, and standing per situation (selfd/report/failures.py)
+                 "collision_vehicle": "hit a vehicle", "collision_parked": "hit a parked car",
+                 "collision_layout": "hit the roadside", "failed_junction": "at a junction",
+                 "failed_lead": "behind a lead", "failed_straight": "on a free road",
+                 "stopped_junction": "standing % at junctions", "stopped_lead": "standing % behind a lead",
+                 "stopped_straight": "standing % on free roads"}
 METRIC_ORDER = list(METRIC_LABELS)
 ROW_LABELS = {"blind": "Blind (the strongest fit on speed + command, chosen by CV; no image)",  # rows the
               "blind_linear": "Blind, linear (per-command linear fit on speed; no image)"}  # paper does not have

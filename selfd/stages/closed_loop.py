@@ -3,13 +3,16 @@
 Config: {"suite", "town", "weathers" (names), "routes" (the town's first n fixed routes),
 "record" (the first n successful and n failed episodes get an mp4 and a top-down PNG),
 "episode" (ClosedLoopConfig fields; "controller": ControllerConfig fields with the gains as
-dicts; "traffic": DriverProfile fields), "seed" (the episodes' traffic and noise)}. Input:
-"checkpoint" (a train entry). Every episode drives in one lockstep batch. Output:
+dicts; "traffic": DriverProfile fields), "seed" (the episodes' traffic and noise); with "policy":
+"expert" and "size" ([width, height]) the world's expert drives (Table 5's upper bound; batch
+1), else input "checkpoint" (a train entry). A planner's episodes drive in one lockstep batch.
+Each episode records how it failed and where (closed_loop.FAILURES, SITUATIONS). Output:
 metrics.json {"all" | <weather>: {sr, rc, coll_per_10km, km, episodes, outcome counts}},
 episodes.json (one row per episode), scenes.json (per route: {"all" | <weather>:
 {"<town>-r<NN>": {sr, rc, n episodes}}}, the unit the claims' bootstrap resamples, since a
 route's weathers are correlated) and records/ (the recorded mp4s and PNGs and
-records.json listing them).
+records.json listing them; failures.png, the first failed episode of each kind from above, and
+failures.json listing those episodes).
 """
 from __future__ import annotations
 
@@ -20,9 +23,9 @@ import numpy as np
 
 from selfd.core.io import write_json
 from selfd.errors import SelfdError
-from selfd.evaluate.closed_loop import ClosedLoopConfig, planner_policy
+from selfd.evaluate.closed_loop import ClosedLoopConfig, ExpertPolicy, planner_policy
 from selfd.evaluate.controller import ControllerConfig, PIDGains
-from selfd.evaluate.suites import get_suite, run_suite
+from selfd.evaluate.suites import FAILURE_STRIP, get_suite, run_suite
 from selfd.stages.evaluate import METRICS, SCENES
 from selfd.stages.registry import StageContext, outputs_digest, stage
 from selfd.stages.train import load_planner
@@ -30,6 +33,7 @@ from selfd.world.traffic import DriverProfile
 
 EPISODES = "episodes.json"
 RECORDS = "records"  # directory of the recorded episodes; its index is records/records.json
+FAILURES = "failures.json"  # in RECORDS: the first failed episode of each kind (FAILURE_STRIP draws them)
 _GAINS = ("speed_pid", "steer_pid")
 
 
@@ -56,18 +60,31 @@ def route_scenes(rows: list[dict]) -> dict:
             for subset, scenes in groups.items()}
 
 
-@stage("closed_loop", version="3", digest=outputs_digest(METRICS, EPISODES))  # 2: lockstep, records/, scenes; 3: steering kp 1.4
-def closed_loop_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
+def _policy(config: dict, inputs: dict[str, Path], device: str) -> tuple:
+    """The episodes' policy and its image size: the expert, or the checkpoint's planner."""
+    if config.get("policy", "planner") == "expert":
+        return ExpertPolicy(), tuple(config["size"])
+    if config.get("policy", "planner") != "planner" or "checkpoint" not in inputs:
+        raise SelfdError(f"closed_loop: policy must be expert or planner (with a checkpoint), got {config.get('policy')!r}")
     model = load_planner(inputs["checkpoint"])
+    return planner_policy(model, device), tuple(model.cfg.image_size)
+
+
+# 2: lockstep, records/, scenes; 3: steering kp 1.4; 4: failures by kind and situation, stopping, expert
+@stage("closed_loop", version="4", digest=outputs_digest(METRICS, EPISODES))
+def closed_loop_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
+    policy, size = _policy(config, inputs, ctx.device)
     suite = dataclasses.replace(get_suite(config["suite"]), n_routes=config["routes"])  # its first n routes
-    result = run_suite(planner_policy(model, ctx.device), suite,
-                       config["town"], tuple(model.cfg.image_size), tuple(config["weathers"]),
+    result = run_suite(policy, suite, config["town"], size, tuple(config["weathers"]),
                        episode_config(config["episode"]), out / RECORDS, config["record"], config["seed"])
     relative = ("video", "topdown")
     rows = [row | {k: f"{RECORDS}/{Path(row[k]).name}" for k in relative if row.get(k)} for row in result["rows"]]
     records = [r | {k: Path(r[k]).name for k in relative} for r in result["records"]]
-    summary = {k: v for k, v in result.items() if k not in ("by_weather", "rows", "records")}
+    summary = {k: v for k, v in result.items() if k not in ("by_weather", "rows", "records", "failures")}
     write_json({"all": summary} | result["by_weather"], out / METRICS)
     write_json(rows, out / EPISODES)
     write_json(route_scenes(rows), out / SCENES)
     write_json(records, out / RECORDS / "records.json")
+    failures = [{k: v for k, v in f.items() if k != "index"} for f in result["failures"]]
+    write_json({"strip": FAILURE_STRIP if (out / RECORDS / FAILURE_STRIP).is_file() else None,
+                "episodes": failures}, out / RECORDS / FAILURES)

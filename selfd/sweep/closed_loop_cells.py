@@ -6,6 +6,8 @@ that planner as the teacher, pseudo-labelling unlabelled frames of those towns (
 weathers; one store holding the towns' frames one after the other). The row's model is then
 evaluated open loop (ADE / FDE on a labelled Town 2 split in all weathers) and closed loop
 (the Town 2 routes); both go under the target `town2`, the closed loop's subsets per weather.
+closed_loop.policy=expert drives the world's expert instead (no training: the upper bound);
+closed_loop.train_town=town2 trains on the test town's own labelled split (the ceiling).
 
 closed_loop.recovery is the share of recovery scenes (expert noise injection, labelled with
 its clean plan; selfd/world/recovery.py) in the labelled Town 1 split and in the unlabelled
@@ -17,8 +19,10 @@ diagnosis, without which the learned planners reach 0 % SR.
 """
 from __future__ import annotations
 
+import dataclasses
+
 from selfd.errors import SelfdError
-from selfd.evaluate.suites import get_suite
+from selfd.evaluate.suites import get_suite, make_routes
 from selfd.stages import Node
 from selfd.stages.closed_loop import RECORDS
 from selfd.sweep.build import CellPlan, evaluate_node, train_node
@@ -52,11 +56,24 @@ def suite_train_cfg(cfg: dict) -> dict:
                   "train": train}
 
 
-def drive_node(cfg: dict, model: Node, weathers: list[str], name: str) -> Node:
+def drive_node(cfg: dict, model: Node | None, weathers: list[str], name: str) -> Node:
+    """The closed_loop stage: `model`'s planner, or (None) the world's expert, on the test town."""
     cl = cfg["closed_loop"]
     config = {"suite": cl["suite"], "town": cl["test_town"], "weathers": weathers, "routes": cl["routes"],
               "record": cl["record"], "episode": cl["episode"], "seed": cfg["data"]["seed"]}
-    return Node("closed_loop", config, {"checkpoint": model.ref}, label=f"drive {name} in {cl['test_town']}")
+    if model is None:  # no checkpoint: the drive key is the same for every seed, computed once
+        config |= {"policy": "expert", "size": list(cfg["profile"]["image_size"])}
+    inputs = {"checkpoint": model.ref} if model is not None else {}
+    return Node("closed_loop", config, inputs, label=f"drive {name} in {cl['test_town']}")
+
+
+def expert(cfg: dict, name: str, every: list[str]) -> CellPlan:
+    """The expert row: no training, no open-loop split; the suite's upper bound."""
+    plan = CellPlan()
+    drive = plan.add(f"closed_loop.{cfg['closed_loop']['test_town']}", drive_node(cfg, None, every, name))
+    plan.metrics[cfg["closed_loop"]["test_town"]] = [drive]
+    plan.artifacts.append((drive, RECORDS))
+    return plan
 
 
 def closed_loop(cfg: dict, name: str) -> CellPlan:
@@ -64,9 +81,14 @@ def closed_loop(cfg: dict, name: str) -> CellPlan:
     train, test, suite = cl["train_town"], cl["test_town"], get_suite(cl["suite"])
     for town in (train, test, *(cl["unlabelled"] or [])):
         suite.town(town)  # one-line errors now rather than in a stage
-    if not 1 <= cl["routes"] <= suite.n_routes:
-        raise SelfdError(f"closed_loop.routes must be in 1..{suite.n_routes}, got {cl['routes']}")
+    if not isinstance(cl["routes"], int) or cl["routes"] < 1:  # beyond NoCrash's 25: more drawn the same way
+        raise SelfdError(f"closed_loop.routes must be a whole number >= 1, got {cl['routes']}")
+    make_routes(dataclasses.replace(suite, n_routes=cl["routes"]), test)  # one-line error if the town has too few
     every = [suite.weather(w).name for w in cl["weathers"] or [w.name for w in suite.weathers]]
+    if cl.get("policy", "planner") not in ("planner", "expert"):
+        raise SelfdError(f"closed_loop.policy must be planner or expert, got {cl['policy']!r}")
+    if cl.get("policy") == "expert":
+        return expert(cfg, name, every)
     source = plan.add(f"suite.{train}.train", suite_node(cfg, [train], "train", labelled=True))
     if cl["unlabelled"]:
         frames = plan.add(f"suite.{'_'.join(cl['unlabelled'])}.unlabelled",  # roles name metrics: no '+'
