@@ -1,4 +1,11 @@
-"""Run every benchmarks/bench_*.py (or those named on the command line); write reports/performance.md."""
+"""Run every benchmarks/bench_*.py (or those named on the command line); write reports/performance.md.
+
+    python -m benchmarks                              # all: rewrites the table (make bench)
+    python -m benchmarks bench_closed_loop            # those named: printed only
+    python -m benchmarks bench_closed_loop --update   # ... and their rows replaced in the table, dated
+
+Sections below the table (## ..., e.g. the table wall times of benchmarks/table_times.py) are kept.
+"""
 from __future__ import annotations
 
 import importlib
@@ -35,8 +42,29 @@ def _sharing(start: float) -> str:
     return f"Load average {start:.1f} at the start, {end:.1f} at the end{shared}.\n"
 
 
-def main(names: list[str]) -> int:
+def _kept_sections(text: str) -> str:
+    """The ## sections after the table of an existing performance.md ("" without)."""
+    at = text.find("\n## ")
+    return text[at:] if at >= 0 else ""
+
+
+def _update(text: str, names: list[str], body: str, line: str) -> str:
+    """performance.md with the rows of `names` replaced by `body` (where the first was, else at
+    the table's end) and `line` added under the header."""
+    lines = text.splitlines(keepends=True)
+    old = [i for i, ln in enumerate(lines) if any(ln.startswith(f"| {n} |") for n in names)]
+    rows = [i for i, ln in enumerate(lines) if ln.startswith("| bench_")]
+    at = old[0] if old else (rows[-1] + 1 if rows else len(lines))
+    kept = [ln for i, ln in enumerate(lines) if i not in old]
+    kept[at - sum(i < at for i in old):at - sum(i < at for i in old)] = [body]
+    header = next(i for i, ln in enumerate(kept) if ln.startswith("| benchmark |"))
+    kept.insert(header - 1, line)
+    return "".join(kept)
+
+
+def main(argv: list[str]) -> int:
     load = os.getloadavg()[0]
+    names, update = [a for a in argv if not a.startswith("--")], "--update" in argv
     mods = names or sorted(p.stem for p in HERE.glob("bench_*.py"))
     rows = []
     for name in mods:
@@ -53,10 +81,16 @@ def main(names: list[str]) -> int:
             "| benchmark | measure | value | unit | target | meets | note |\n|---|---|---|---|---|---|---|\n")
     body = "".join(f"| {b} | {r.name} | {r.value:.4g} | {r.unit} | {r.target} | {r.meets} | {r.note} |\n"
                    for b, r in rows)
+    old = OUT.read_text() if OUT.is_file() else ""
     if not names:  # a partial run must not overwrite the full report
         OUT.parent.mkdir(exist_ok=True)
-        OUT.write_text(head + body)
+        OUT.write_text(head + body + _kept_sections(old))
         print(f"wrote {OUT}")
+    elif update and old:
+        line = (f"Rows of {', '.join(names)} measured again on {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, "
+                f"commit {_commit()}. {_sharing(load)}")
+        OUT.write_text(_update(old, names, body, line))
+        print(f"updated {', '.join(names)} in {OUT}")
     return 0
 
 

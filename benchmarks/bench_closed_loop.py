@@ -6,7 +6,9 @@ simulator step), batch 1. The simulator's share of a step is everything but the 
 ResNet-18 planner at 128 x 72 (bev_multi, untrained: its timing does not depend on its
 weights). The laptop profile's narrow planner (resnet18_w16 at 96 x 54, 1/16 of the FLOPs)
 is measured too: with it the simulator is most of a closed-loop step, which sets Table 5's
-wall time.
+wall time. Table 5 drives a cell's episodes in lockstep batches (the planner called once per
+step on every episode due a plan); the laptop planner's episodes/s one at a time and in one
+batch of LOCKSTEP episodes (each cut at LOCKSTEP_STEPS steps) give that speed-up.
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ import time
 import numpy as np
 import torch
 
+from benchmarks.closed_loop_lockstep import drive, episodes
 from benchmarks.harness import Result, rate
 from selfd.evaluate.closed_loop import ClosedLoopConfig, planner_policy, run_episode
 from selfd.evaluate.suites import NOCRASH_REGULAR, load_town, make_routes
@@ -24,6 +27,7 @@ from selfd.world.render import Renderer
 SIZE = (128, 72)
 LAPTOP_SIZE = (96, 54)
 STEPS = 400  # simulator steps measured per configuration
+LOCKSTEP, LOCKSTEP_STEPS = 16, 100  # episodes of the lockstep comparison, steps each at most
 
 
 def _loop(policy, camera, cfg: ClosedLoopConfig) -> tuple[float, float, int]:
@@ -58,6 +62,19 @@ def _share(backbone: str, size: tuple[int, int], cfg: ClosedLoopConfig) -> tuple
     return infer, steps / (time.perf_counter() - start), sim_s / (sim_s + policy_s)
 
 
+def _lockstep() -> tuple[float, float]:
+    """Episodes/s of the laptop planner on LOCKSTEP Town 2 episodes: one at a time, in one batch."""
+    torch.manual_seed(0)
+    policy = planner_policy(build_planner(PlannerConfig(kind="bev_multi", backbone="resnet18_w16",
+                                                        image_size=LAPTOP_SIZE)), "cpu")
+    eps = episodes(LOCKSTEP, LAPTOP_SIZE)
+    rates = []
+    for batch in (1, LOCKSTEP):
+        steps_per_s, results = drive(policy, eps, batch, LOCKSTEP_STEPS)
+        rates.append(steps_per_s * len(results) / sum(r.steps for r in results))
+    return rates[0], rates[1]
+
+
 def run() -> list[Result]:
     cfg = ClosedLoopConfig(max_stopped_s=10.0)  # an untrained planner may stand: move on to the next route
     infer, steps, share = _share("resnet18", SIZE, cfg)
@@ -67,6 +84,8 @@ def run() -> list[Result]:
     note = (f"Town 2, {NOCRASH_REGULAR.town('town2').n_traffic} vehicles, {SIZE[0]}x{SIZE[1]}, "
             f"torch threads {torch.get_num_threads()}")
     laptop = f"resnet18_w16 {LAPTOP_SIZE[0]}x{LAPTOP_SIZE[1]} (the laptop profile's planner), batch 1"
+    one, together = _lockstep()
+    episode = f"laptop planner, {LOCKSTEP} Town 2 episodes of <= {LOCKSTEP_STEPS} steps"
     return [
         Result("planner inference alone (batch 1)", infer, "calls/s", note="bev_multi resnet18, untrained"),
         Result("closed-loop steps with the planner", steps, "steps/s", note=note),
@@ -74,4 +93,7 @@ def run() -> list[Result]:
         Result("simulator alone (render, control, traffic, scoring)", alone_steps / alone_s, "steps/s", note=note),
         Result("closed-loop steps, laptop planner", laptop_steps, "steps/s", note=laptop),
         Result("simulator share, laptop planner", 100 * laptop_share, "%", note=laptop),
+        Result("episodes, one at a time", one, "episodes/s", note=episode),
+        Result(f"episodes, lockstep batch {LOCKSTEP}", together, "episodes/s", note=episode),
+        Result("lockstep speed-up", together / one, "x", note=f"{episode}; Table 5 batches a cell's episodes"),
     ]

@@ -58,6 +58,10 @@ def test_ceilings_section_gives_each_rows_share_of_the_gap():
     share, lo, hi = gap_closed(cell(base - 0.1, frames), cell(base, frames), cell(base - 0.2, frames))
     assert share == pytest.approx(0.5) and lo <= 0.5 <= hi
     assert all(np.isnan(gap_closed(cell(base, frames), cell(base, frames), cell(base + 0.1, frames))))  # no gap
+    rates = 100.0 * (np.random.default_rng(2).random((3, 20)) < 0.3)  # success rates: higher is better
+    assert gap_closed(cell(rates + 5, frames), cell(rates, frames), cell(rates + 20, frames), sign=1)[0] == \
+        pytest.approx(0.25)
+    assert np.isnan(gap_closed(cell(rates, frames), cell(rates, frames), cell(rates - 5, frames), sign=1)[0])
     data = _data(_runs({"bev_planner": {}, "oracle_target": {s: -0.4 for s in STRATA},
                         "finetuned_whatif_uniform": {s: -0.1 for s in STRATA}, "grey_bev_planner": {}}))
     text = ceilings_section("pseudo_labeling", "smoke, synthetic", data)
