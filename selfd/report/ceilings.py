@@ -6,8 +6,8 @@ labelled train split) and `truth_web` (SelfD with the web clips' true labels). F
 and target: the headroom, the baseline's ADE above the ceiling's (relative), and every other row's
 share of the baseline-to-ceiling gap closed, (baseline − row) / (baseline − ceiling), with its 95 %
 interval (one bootstrap of seeds and scenes shared by the three rows). A table whose claims read
-another metric (Table 5: success rate, in points) is measured on it; the expert (the world's own
-driver) is a control, not a row that closes a gap.
+another metric (Table 5: success rate, in points) is measured on it; there the `expert` (the
+world's own driver on the same routes) is the suite's upper bound beside the in-domain ceiling.
 """
 from __future__ import annotations
 
@@ -20,8 +20,11 @@ from selfd.report.intervals import gap_closed
 from selfd.report.layouts import DATASET_LABELS, GREY_PREFIX, METRIC_LABELS, better_sign
 from selfd.report.paired import TableData, aligned_cells, name, stat
 
-CEILINGS = ("oracle_target", "truth_web")
-EXPERT = "expert"  # Table 5's upper bound: the world's expert driving (a control)
+EXPERT = "expert"  # Table 5's upper bound: the world's expert driving the same routes
+CEILINGS = ("oracle_target", "truth_web", EXPERT)
+WHAT = {"oracle_target": "what a planner of this size and budget reaches with the target's own labels (oracle_target)",
+        "truth_web": "what it reaches with perfect web labels (truth_web)",
+        EXPERT: "the world's expert driving the same routes (expert)"}
 
 
 def _metric(table: str) -> tuple[str, str]:
@@ -41,7 +44,7 @@ def _share(data: TableData, row, base, ceiling, target: str, metric: str = "ade"
 
 
 def is_control(row) -> bool:
-    return str(row).startswith((GREY_PREFIX, BLIND)) or row in CEILINGS or row == EXPERT
+    return str(row).startswith((GREY_PREFIX, BLIND)) or row in CEILINGS
 
 
 def ceilings_section(table: str, group: str, data: TableData) -> str:
@@ -53,8 +56,7 @@ def ceilings_section(table: str, group: str, data: TableData) -> str:
         return ""
     label = METRIC_LABELS.get(metric, metric) + ("" if subset == "all" else f" ({subset})")
     lines = [f"### Ceilings ({group})", "",
-             "How far the baseline is from what a planner of this size and budget reaches with the target's own "
-             "labels (oracle_target) or with perfect web labels (truth_web), and each row's share of that gap "
+             "How far the baseline is from " + " or ".join(WHAT[c] for c in found) + ", and each row's share of that gap "
              f"closed: ({name(base)} − row) / ({name(base)} − ceiling) on {label}, 95 % interval over seeds and "
              "scenes. 100 % reaches the ceiling; below 0 is worse than the baseline.", ""]
     others = sorted((r for r in rows if r != base and not is_control(r)), key=str)
