@@ -34,3 +34,10 @@ report:
   target: town2
   episodes: true             # each row's recorded episodes (mp4, top-down PNG), linked
   setting_skip: []           # the setting note names the profile's closed_loop knobs too
+  note: >-
+    Departures from the paper's Table 5 (ours, issue 30): the laptop profile drives Town 2's first
+    50 routes, where NoCrash has 25 (the routes beyond 25 are drawn as the first 25 are: random walks
+    of 250-500 m that turn at an intersection at least once; the first 25 are unchanged), in the
+    train weather day_clear and the unseen dusk_rain, where NoCrash drives four weathers. Rows
+    oracle_target (the same planner trained on Town 2's own labelled split: the in-domain ceiling)
+    and expert (the world's expert driving the same routes: the suite's upper bound) are ours.
