@@ -199,8 +199,8 @@ def run_suite(policy: Policy, suite: Suite, town: str = "town2", image_size: tup
                      route_completion=results[i].route_completion, index=i)
                 for f, i in first_failures(results).items()]
     if artefacts_dir is not None and record > 0 and failures:
-        strip = [(f"{f['failure']}: r{f['route']:02d} {f['weather']} at {f['situation'] or '?'}", results[f["index"]])
-                 for f in failures]
+        strip = [(f"{f['failure']}\nroute {f['route']:02d}, {f['weather']}, at {f['situation'] or '?'}",
+                  results[f["index"]]) for f in failures]
         plot_failures(strip, tw, Path(artefacts_dir) / FAILURE_STRIP)
     rows = [dict(town=town, route=r, weather=w.name, unseen_weather=not w.train, **res.row())
             | {k: records[i][k] for k in ("video", "topdown") if i in records}
@@ -415,7 +415,7 @@ def draw_topdown(ax, result: EpisodeResult, town: Town, title: str = "", legend:
     if len(hits):
         ax.plot(hits[:, 0], hits[:, 1], "kx", ms=10, mew=2, label="collision")
     lo, hi = np.minimum(route.min(0), ego[:, :2].min(0)) - 25, np.maximum(route.max(0), ego[:, :2].max(0)) + 25
-    ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), aspect="equal", xlabel="x (m)", ylabel="y (m)",
-           title=f"{title}, RC {result.route_completion:.0f} %".strip(" ,"))
+    ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), aspect="equal", xlabel="x (m)", ylabel="y (m)")
+    ax.set_title(f"{title}, RC {result.route_completion:.0f} %".strip(" ,"), fontsize=9)
     if legend:
         ax.legend(loc="best", fontsize=7)
