@@ -44,3 +44,32 @@ def test_power_section_of_table_5():
     assert "### Power (smoke, synthetic)" in text and "| town2 all " in text and "3 × 25" in text
     assert "seeds for ≤ 6" in text
     assert power_section("pseudo_labeling", "g", data) == ""  # not sized for a difference
+
+
+def test_world_components_and_the_worlds_a_pooled_effect_needs():
+    from selfd.report.power import pooled_half, world_components
+    rng = np.random.default_rng(3)
+    worlds = [list(w + rng.normal(0, 2.0, 400)) for w in rng.normal(-5.0, 3.0, 30)]
+    world, seed = world_components(worlds)
+    assert np.sqrt(seed) == pytest.approx(2.0, rel=0.1) and np.sqrt(world) == pytest.approx(3.0, rel=0.35)
+    assert world_components([[1.0, 1.0], [1.0, 1.0]]) == (0.0, 0.0)
+    assert pooled_half((4.0, 9.0), 3, 3) > pooled_half((4.0, 9.0), 6, 3) > pooled_half((4.0, 9.0), 6, 30)
+
+
+def test_world_power_section_of_a_pooled_table():
+    import pandas as pd
+    from selfd.report.aggregate import LONG_COLUMNS
+    from selfd.report.paired import TableData, pooled_data
+    from selfd.report.power import world_power_section
+    rng, worlds = np.random.default_rng(4), []
+    for w, shift in enumerate((-0.10, -0.06, -0.08)):  # the headline row's relative gain in each world
+        long = pd.DataFrame([("laptop", f"synthetic world {w}", row, str(s), f"{row}-{w}-{s}", "waymo", "all", "ade",
+                              1.0 * (1 + (shift if row == "finetuned_whatif_uniform" else 0)) + rng.normal(0, 0.01))
+                             for row in ("bev_planner", "finetuned_whatif_uniform") for s in range(3)],
+                            columns=LONG_COLUMNS)
+        worlds.append(TableData(summarize(long).drop(columns=["profile", "data"]), long))
+    text = world_power_section("pseudo_labeling", "laptop, synthetic pooled", pooled_data(worlds))
+    assert "### Power over world draws (laptop, synthetic pooled)" in text and "| waymo " in text and "3 × 3" in text
+    effect = float(text.splitlines()[-2].split("|")[3])  # the mean effect over the worlds, %
+    assert effect == pytest.approx(-8.0, abs=1.0)
+    assert world_power_section("pseudo_labeling", "laptop, synthetic world 0", worlds[0]) == ""

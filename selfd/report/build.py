@@ -28,7 +28,7 @@ from selfd.report.claims_table import claims_rows, paper_data, plot_claims
 from selfd.report.curves import paper_hours, plot_hours_curve
 from selfd.report.episodes import closed_loop_records
 from selfd.report.paper import load_paper
-from selfd.report.power import power_section
+from selfd.report.power import power_section, world_power_section
 from selfd.report.strata import strata_section
 from selfd.report.table_conf import TABLE_DIR, TableSpec, load_specs
 from selfd.report.tables import TableReport, table_report
@@ -235,6 +235,8 @@ def build_report(uri: str, out: str | Path, table_dir: str | Path = TABLE_DIR,
                                    for section in (ceilings_section, strata_section, power_section,
                                                    failures_section)
                                    if (text := section(spec.name, group, data)))
+        report.markdown += "".join("\n" + text for group, data in table_groups(report)
+                                   if data.worlds and (text := world_power_section(spec.name, group, data)))
         if spec.episodes:  # the recorded closed-loop episodes, linked (Table 5)
             report.markdown += "\n" + closed_loop_records(uri, runs, db_ids, out, folder=spec.name)
         written.append(write_text(out / f"{spec.name}.md", report.markdown))

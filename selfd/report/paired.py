@@ -73,7 +73,7 @@ def show(row, s) -> str:
     return f"{name(row)} {s[0]:.2f}" + (f" ± {s[1]:.2f}" if spread else "")
 
 
-def _per_seed(long: pd.DataFrame, row, target: str, subset: str, metric: str) -> dict:
+def seed_runs(long: pd.DataFrame, row, target: str, subset: str, metric: str) -> dict:
     hit = long[(long["row"] == row) & (long["target"] == target) & (long["subset"] == subset)
                & (long["metric"] == metric)]
     return {str(s): (r, v) for s, r, v in hit[["seed", "run_id", "value"]].itertuples(index=False)}
@@ -117,7 +117,7 @@ class Matched:
 
 
 def _match(data: TableData, sides: tuple, metric: str, paired: bool) -> Matched:
-    runs_a, runs_b = (_per_seed(data.long, r, t, sub, metric) for r, t, sub in sides)
+    runs_a, runs_b = (seed_runs(data.long, r, t, sub, metric) for r, t, sub in sides)
     seeds = sorted(set(runs_a) & set(runs_b))
     values = ([runs_a[s][1] for s in seeds], [runs_b[s][1] for s in seeds])
     scenes = [[_scene_values(data, runs[s][0], t, sub, metric) for s in seeds]
@@ -182,7 +182,7 @@ def aligned_cells(data: TableData, rows: list, target: str, subset: str = "all",
     """The cells of `rows` on one column over their common seeds and the scenes they all have
     (one evaluation set: frames of a scene another row lacks are dropped), or None without
     per-scene data for every run or with fewer than MIN_SCENES common scenes."""
-    per_seed = [_per_seed(data.long, r, target, subset, metric) for r in rows]
+    per_seed = [seed_runs(data.long, r, target, subset, metric) for r in rows]
     seeds = sorted(set.intersection(*(set(p) for p in per_seed)))
     scenes = [[_scene_values(data, p[s][0], target, subset, metric) for s in seeds] for p in per_seed]
     if not seeds or any(x is None for side in scenes for x in side):

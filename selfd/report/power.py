@@ -21,11 +21,14 @@ import statistics
 import numpy as np
 import pandas as pd
 
-from selfd.report.claims import TABLE_CLAIMS, own_targets, resolvable, table_baseline
 from selfd.report.ceilings import is_control
-from selfd.report.paired import TableData, aligned_cells
+from selfd.report.claims import TABLE_CLAIMS, own_targets, resolvable, table_baseline
+from selfd.report.intervals import t975
+from selfd.report.layouts import METRIC_LABELS
+from selfd.report.paired import TableData, aligned_cells, seed_runs
 
 MAX_SEEDS = 100  # "more than this" beyond
+MAX_WORLDS = 50
 
 
 def components(d: np.ndarray) -> tuple[float, float, float]:
@@ -103,4 +106,57 @@ def power_section(table: str, group: str, data: TableData) -> str:
                       "between scenes (routes) and the rest (an episode's own chance), the smallest resolvable "
                       "difference they imply and the bootstrap's, and the seeds (at these scenes) or scenes (at "
                       f"these seeds) that would resolve {target_diff:g} {unit}.", "",
+                      pd.DataFrame(body, columns=head).to_markdown(index=False, disable_numparse=True), ""])
+
+
+def world_components(per_world: list[list[float]]) -> tuple[float, float]:
+    """(σ²_world, σ²_seed) of per-seed values grouped by world: the variance of the world means
+    less what their seeds explain, and the pooled within-world variance between seeds."""
+    means = [float(np.mean(v)) for v in per_world]
+    within = [float(np.var(v, ddof=1)) for v in per_world if len(v) > 1]
+    seed = statistics.mean(within) if within else 0.0
+    n = statistics.harmonic_mean([len(v) for v in per_world])
+    return max(float(np.var(means, ddof=1)) - seed / n, 0.0), seed
+
+
+def pooled_half(parts: tuple[float, float], worlds: int, seeds: int) -> float:
+    """≈ half the pooled interval (intervals.pooled: t(W − 1) × the SE of the mean of world means)
+    of a mean over `worlds` draws × `seeds` seeds each."""
+    world, seed = parts
+    return t975(worlds - 1) * math.sqrt((world + seed / seeds) / worlds)
+
+
+def _relative(data: TableData, row, base, target: str, subset: str, metric: str) -> list[float]:
+    a, b = (seed_runs(data.long, r, target, subset, metric) for r in (row, base))
+    return [100 * (a[s][1] / b[s][1] - 1) for s in sorted(set(a) & set(b)) if b[s][1]]
+
+
+def world_power_section(table: str, group: str, data: TableData) -> str:
+    """Markdown of a pooled group's world-level power for the table's headline pair (its relative
+    difference per seed, %), or "" without worlds or a headline: how much of its spread is between
+    world draws and how much between seeds, and how many worlds would resolve the pooled effect."""
+    entry = TABLE_CLAIMS.get(table)
+    if not data.worlds or entry is None or entry.headline is None:
+        return ""
+    (row, base), subset, metric, body = entry.headline, entry.subset, entry.metric, []
+    for target in own_targets(data, (row, base), subset, metric):
+        per_world = [v for w in data.worlds if len(v := _relative(w, row, base, target, subset, metric)) > 1]
+        if len(per_world) < 2:
+            continue
+        parts, worlds = world_components(per_world), len(per_world)
+        seeds = round(statistics.harmonic_mean([len(v) for v in per_world]))
+        effect = statistics.mean(float(np.mean(v)) for v in per_world)
+        need = next((w for w in range(2, MAX_WORLDS + 1) if pooled_half(parts, w, seeds) < abs(effect)), None)
+        body.append([target, f"{worlds} × {seeds}", f"{effect:+.1f}", *(f"{math.sqrt(p):.1f}" for p in parts),
+                     f"{pooled_half(parts, worlds, seeds):.1f}", f"{pooled_half(parts, worlds, 2 * seeds):.1f}",
+                     str(need) if need else f"> {MAX_WORLDS}"])
+    if not body:
+        return ""
+    head = ["target", "worlds × seeds", f"{row} vs {base} (%)", "σ world (%)", "σ seed (%)", "± now (model)",
+            "± at 2× seeds", "worlds to resolve it"]
+    return "\n".join([f"### Power over world draws ({group})", "",
+                      f"How the headline difference ({row} against {base}, {METRIC_LABELS.get(metric, metric)} "
+                      f"{subset}, relative per seed) spreads between world draws and between seeds, half the pooled "
+                      "interval it implies now and at twice the seeds, and the worlds (at these seeds) whose pooled "
+                      "interval would exclude 0 at the mean effect (docs/ARCHITECTURE.md \"Power\").", "",
                       pd.DataFrame(body, columns=head).to_markdown(index=False, disable_numparse=True), ""])
