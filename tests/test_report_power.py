@@ -70,6 +70,6 @@ def test_world_power_section_of_a_pooled_table():
         worlds.append(TableData(summarize(long).drop(columns=["profile", "data"]), long))
     text = world_power_section("pseudo_labeling", "laptop, synthetic pooled", pooled_data(worlds))
     assert "### Power over world draws (laptop, synthetic pooled)" in text and "| waymo " in text and "3 × 3" in text
-    effect = float(text.splitlines()[-2].split("|")[3])  # the mean effect over the worlds, %
+    effect = float(text.splitlines()[-1].split("|")[3])  # the mean effect over the worlds, %
     assert effect == pytest.approx(-8.0, abs=1.0)
     assert world_power_section("pseudo_labeling", "laptop, synthetic world 0", worlds[0]) == ""
