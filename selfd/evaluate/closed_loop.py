@@ -51,6 +51,7 @@ OUTCOMES = ("success", "collision", "timeout", "off_route", "stuck")
 # buildings, trees and poles beside the road, i.e. leaving the road), else the outcome
 FAILURES = ("collision_vehicle", "collision_parked", "collision_layout", "off_route", "timeout", "stuck")
 SITUATIONS = ("junction", "lead", "straight")  # where the ego is each step (situation())
+SITUATION_TEXT = {"junction": "at a junction", "lead": "behind a lead", "straight": "on a free road", "": "?"}
 JUNCTION_AHEAD = 10.0  # m before an intersection's entry that count as at it (approaching it)
 ROUTE_STEP = 0.5  # metres between the monitor's route samples
 

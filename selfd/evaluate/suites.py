@@ -33,8 +33,8 @@ from tqdm import tqdm
 from selfd.core.camera import Camera
 from selfd.data.schema import COMMANDS, DT, FORWARD, K, Sample
 from selfd.errors import SelfdError
-from selfd.evaluate.closed_loop import (FAILURES, ClosedLoopConfig, Episode, EpisodeResult, Policy,
-                                        painted_scene, run_episodes, summarize)
+from selfd.evaluate.closed_loop import (FAILURES, SITUATION_TEXT, ClosedLoopConfig, Episode, EpisodeResult,
+                                        Policy, painted_scene, run_episodes, summarize)
 from selfd.world.appearance import Appearance, get_palette
 from selfd.world.generate import SIM_DT, WARMUP_S, future_agents, moving_boxes, stable_seed, waypoints
 from selfd.world.recovery import RecoveryNoise, simulate_recovery
@@ -199,7 +199,7 @@ def run_suite(policy: Policy, suite: Suite, town: str = "town2", image_size: tup
                      route_completion=results[i].route_completion, index=i)
                 for f, i in first_failures(results).items()]
     if artefacts_dir is not None and record > 0 and failures:
-        strip = [(f"{f['failure']}\nroute {f['route']:02d}, {f['weather']}, at {f['situation'] or '?'}",
+        strip = [(f"{f['failure']}\nroute {f['route']:02d}, {f['weather']}, {SITUATION_TEXT[f['situation']]}",
                   results[f["index"]]) for f in failures]
         plot_failures(strip, tw, Path(artefacts_dir) / FAILURE_STRIP)
     rows = [dict(town=town, route=r, weather=w.name, unseen_weather=not w.train, **res.row())

@@ -14,6 +14,7 @@ from pathlib import Path
 import pandas as pd
 
 from selfd.core.io import atomic_write
+from selfd.evaluate.closed_loop import SITUATION_TEXT
 from selfd.tracking import fetch_artifact
 
 INDEX = "records.json"        # the stage's list of recorded episodes, and ours in the table's folder
@@ -77,8 +78,8 @@ def records_section(records: list[dict], folder: str) -> str:
     if strips:
         lines += ["", "The first failed episode of each kind per row (its lowest seed), side by side from above:", ""]
     for r in strips:
-        kinds = ", ".join(f"{e['failure']} (route {e['route']:02d}, {e['weather']}, at {e['situation'] or '?'})"
-                          for e in r["episodes"])
+        kinds = ", ".join(f"{e['failure']} (route {e['route']:02d}, {e['weather']}, "
+                          f"{SITUATION_TEXT.get(e['situation'], e['situation'])})" for e in r["episodes"])
         lines.append(f"- {r['row']}, seed {r['seed']}: [png]({folder}/{r['strip']}): {kinds}")
     return "\n".join(lines) + "\n"
 

@@ -16,6 +16,7 @@ import pandas as pd
 from selfd.evaluate.closed_loop import FAILURES, SITUATIONS
 from selfd.report.layouts import METRIC_LABELS
 from selfd.report.paired import TableData, name, stat
+from selfd.report.table_conf import load_table_conf
 
 HOW = FAILURES
 WHERE = tuple(f"failed_{s}" for s in SITUATIONS)
@@ -32,7 +33,8 @@ def failures_section(table: str, group: str, data: TableData, target: str = "tow
     metrics = set(data.stats["metric"])
     if not set(WHERE) <= metrics:
         return ""
-    rows = list(dict.fromkeys(data.stats[data.stats["metric"] == "failed_junction"]["row"]))
+    found = set(data.stats[data.stats["metric"] == "failed_junction"]["row"])
+    rows = [r for r in load_table_conf(table).get("rows") or {} if r in found] or sorted(found, key=str)
     lines = [f"### Where episodes fail ({group})", "",
              "Failed episodes per seed (mean over seeds, all weathers) by how they ended and by where the ego was "
              "then (junction: from 10 m before an intersection to its exit; lead: a moving vehicle within 20 m "
