@@ -56,7 +56,7 @@ def _update(text: str, names: list[str], body: str, line: str) -> str:
     rows = [i for i, ln in enumerate(lines) if ln.startswith("| bench_")]
     at = old[0] if old else (rows[-1] + 1 if rows else len(lines))
     kept = [ln for i, ln in enumerate(lines) if i not in old]
-    kept[at - sum(i < at for i in old):at - sum(i < at for i in old)] = [body]
+    kept.insert(at - sum(i < at for i in old), body)  # `at` counted among the lines before removal
     header = next(i for i, ln in enumerate(kept) if ln.startswith("| benchmark |"))
     kept.insert(header - 1, line)
     return "".join(kept)

@@ -34,8 +34,8 @@ from selfd.core.camera import Camera
 from selfd.core.input_size import check_input_size, input_size
 from selfd.data.schema import DT, K, to_ego_frame
 from selfd.errors import SelfdError
-from selfd.evaluate.strata import LANE_HALF, LEAD_RANGE, MOVING
 from selfd.evaluate.controller import Controller, ControllerConfig
+from selfd.evaluate.strata import LANE_HALF, LEAD_RANGE, MOVING
 from selfd.world.appearance import Appearance, paint_boxes
 from selfd.world.render import Renderer
 from selfd.world.routes import arc_length, resample

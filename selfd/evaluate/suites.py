@@ -212,6 +212,7 @@ def run_suite(policy: Policy, suite: Suite, town: str = "town2", image_size: tup
 
 
 FAILURE_STRIP = "failures.png"  # in artefacts_dir: the first failed episode of each kind from above
+FAILURE_INDEX = "failures.json"  # beside it, the closed_loop stage's list of those episodes
 
 
 @contextmanager

@@ -15,7 +15,7 @@ import math
 
 import pandas as pd
 
-from selfd.report.claims import BLIND, TABLE_CLAIMS, TARGETS, own_targets, table_baseline
+from selfd.report.claims import BLIND, POINT_METRICS, TABLE_CLAIMS, TARGETS, own_targets, table_baseline
 from selfd.report.intervals import gap_closed
 from selfd.report.layouts import DATASET_LABELS, GREY_PREFIX, METRIC_LABELS, better_sign
 from selfd.report.paired import TableData, aligned_cells, name, stat
@@ -73,7 +73,7 @@ def _headroom(data: TableData, base, ceiling, target: str, metric: str = "ade", 
               short: bool = False) -> str:
     """"1.15 → 1.01 (−12 %)" (short: "−12 %"); rates (SR, RC) as their gap in points."""
     b, c = stat(data.stats, base, metric, target, subset), stat(data.stats, ceiling, metric, target, subset)
-    rate = metric in ("sr", "rc")
+    rate = metric in POINT_METRICS
     gap = f"{c[0] - b[0]:+.1f} points" if rate else f"{100 * (c[0] / b[0] - 1):+.0f} %"
     digits = 1 if rate else 2
     return gap if short else f"{b[0]:.{digits}f} → {c[0]:.{digits}f} ({gap})"

@@ -15,11 +15,11 @@ import pandas as pd
 
 from selfd.core.io import atomic_write
 from selfd.evaluate.closed_loop import SITUATION_TEXT
+from selfd.evaluate.suites import FAILURE_INDEX, FAILURE_STRIP  # the stage's first failure of each kind
 from selfd.tracking import fetch_artifact
 
 INDEX = "records.json"        # the stage's list of recorded episodes, and ours in the table's folder
 KINDS = {"video": ".mp4", "topdown": "_topdown.png"}
-FAILURES, STRIP = "failures.json", "failures.png"  # the stage's first failure of each kind, from above
 
 
 def _picked(runs: pd.DataFrame) -> list[dict]:
@@ -50,13 +50,13 @@ def fetch_records(uri: str, runs: pd.DataFrame, out: Path, folder: str) -> list[
 
 def _strip(uri: str, run_id: str, row: str, seed: int, folder: Path) -> list[dict]:
     """[the row's failure strip as a record {"kind": "failures", "strip", "episodes"}], or []."""
-    listing = fetch_artifact(uri, run_id, FAILURES, folder / f".{row}-{FAILURES}")
+    listing = fetch_artifact(uri, run_id, FAILURE_INDEX, folder / f".{row}-{FAILURE_INDEX}")
     if listing is None:
         return []
     episodes = json.loads(listing.read_text())["episodes"]
     listing.unlink()
-    name = f"{row}_{STRIP}"
-    if not episodes or fetch_artifact(uri, run_id, STRIP, folder / name) is None:
+    name = f"{row}_{FAILURE_STRIP}"
+    if not episodes or fetch_artifact(uri, run_id, FAILURE_STRIP, folder / name) is None:
         return []
     return [{"kind": "failures", "row": row, "seed": seed, "run_id": run_id, "strip": name, "episodes": episodes}]
 

@@ -18,14 +18,13 @@ from selfd.report.layouts import METRIC_LABELS
 from selfd.report.paired import TableData, name, stat
 from selfd.report.table_conf import load_table_conf
 
-HOW = FAILURES
 WHERE = tuple(f"failed_{s}" for s in SITUATIONS)
 STANDING = tuple(f"stopped_{s}" for s in SITUATIONS)
 
 
-def _cell(data: TableData, row, target: str, subset: str, metric: str, digits: int) -> str:
-    s = stat(data.stats, row, metric, target, subset)
-    return "–" if s is None else f"{s[0]:.{digits}f}"
+def _cell(data: TableData, row, target: str, metric: str) -> str:
+    s = stat(data.stats, row, metric, target, "all")
+    return "–" if s is None else f"{s[0]:.1f}"
 
 
 def failures_section(table: str, group: str, data: TableData, target: str = "town2") -> str:
@@ -41,9 +40,8 @@ def failures_section(table: str, group: str, data: TableData, target: str = "tow
              "ahead in the lane; free road: neither), and the share of the time in each situation the ego stood "
              "(speed < 0.5 m/s) beside the expert's. The first failed episode of each kind is drawn from above "
              "in the row's strip (Recorded episodes).", ""]
-    for title, group_metrics, digits in (("How", HOW, 1), ("Where", WHERE, 1),
-                                         ("Standing", STANDING, 1)):
+    for title, group_metrics in (("How", FAILURES), ("Where", WHERE), ("Standing", STANDING)):
         head = ["row"] + [METRIC_LABELS.get(m, m) for m in group_metrics]
-        body = [[name(r)] + [_cell(data, r, target, "all", m, digits) for m in group_metrics] for r in rows]
+        body = [[name(r)] + [_cell(data, r, target, m) for m in group_metrics] for r in rows]
         lines += [f"{title}:", "", pd.DataFrame(body, columns=head).to_markdown(index=False, disable_numparse=True), ""]
     return "\n".join(lines)

@@ -25,7 +25,7 @@ from selfd.core.io import write_json
 from selfd.errors import SelfdError
 from selfd.evaluate.closed_loop import ClosedLoopConfig, ExpertPolicy, planner_policy
 from selfd.evaluate.controller import ControllerConfig, PIDGains
-from selfd.evaluate.suites import FAILURE_STRIP, get_suite, run_suite
+from selfd.evaluate.suites import FAILURE_INDEX, FAILURE_STRIP, get_suite, run_suite
 from selfd.stages.evaluate import METRICS, SCENES
 from selfd.stages.registry import StageContext, outputs_digest, stage
 from selfd.stages.train import load_planner
@@ -33,7 +33,6 @@ from selfd.world.traffic import DriverProfile
 
 EPISODES = "episodes.json"
 RECORDS = "records"  # directory of the recorded episodes; its index is records/records.json
-FAILURES = "failures.json"  # in RECORDS: the first failed episode of each kind (FAILURE_STRIP draws them)
 _GAINS = ("speed_pid", "steer_pid")
 
 
@@ -62,10 +61,11 @@ def route_scenes(rows: list[dict]) -> dict:
 
 def _policy(config: dict, inputs: dict[str, Path], device: str) -> tuple:
     """The episodes' policy and its image size: the expert, or the checkpoint's planner."""
-    if config.get("policy", "planner") == "expert":
+    policy = config.get("policy", "planner")
+    if policy == "expert":
         return ExpertPolicy(), tuple(config["size"])
-    if config.get("policy", "planner") != "planner" or "checkpoint" not in inputs:
-        raise SelfdError(f"closed_loop: policy must be expert or planner (with a checkpoint), got {config.get('policy')!r}")
+    if policy != "planner" or "checkpoint" not in inputs:
+        raise SelfdError(f"closed_loop: policy must be expert or planner (with a checkpoint), got {policy!r}")
     model = load_planner(inputs["checkpoint"])
     return planner_policy(model, device), tuple(model.cfg.image_size)
 
@@ -87,4 +87,4 @@ def closed_loop_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: Sta
     write_json(records, out / RECORDS / "records.json")
     failures = [{k: v for k, v in f.items() if k != "index"} for f in result["failures"]]
     write_json({"strip": FAILURE_STRIP if (out / RECORDS / FAILURE_STRIP).is_file() else None,
-                "episodes": failures}, out / RECORDS / FAILURES)
+                "episodes": failures}, out / RECORDS / FAILURE_INDEX)
