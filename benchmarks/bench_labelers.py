@@ -20,9 +20,11 @@ from benchmarks.harness import Result, rate
 from benchmarks.limits import interleaved
 from selfd.data.schema import Sample
 from selfd.data.store import Store, StoreWriter
-from selfd.labelers import teacher_labels, uniform_queries
+from selfd.labelers.label import teacher_labels
+from selfd.labelers.sampling import uniform_queries
 from selfd.models import PlannerConfig, build_planner
-from selfd.vo import VOConfig, video_odometry
+from selfd.vo.config import VOConfig
+from selfd.vo.odometry import video_odometry
 from selfd.world.webvideo import WebSpec, write_web_videos
 
 SIZE = (200, 112)

@@ -6,6 +6,7 @@ Each is the median wall of REPEATS fresh processes, beside a bare `python -c pas
 """
 from __future__ import annotations
 
+import os
 import statistics
 import subprocess
 import sys
@@ -18,13 +19,16 @@ from benchmarks.harness import Result
 REPEATS = 3
 SWEEP = [sys.executable, "-m", "selfd.sweep"]
 TABLE = ["+table=architecture", "profile=smoke", "runtime.prepare_workers=1", "runtime.threads=1"]
+# the checkout this benchmark is in, not whichever selfd pip installed (a worktree's, another clone's)
+ENV = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(Path(__file__).parents[1]),
+                                                                os.environ.get("PYTHONPATH")])))
 
 
 def _median_wall(argv: list[str], cwd: Path, code: int) -> float:
     walls = []
     for _ in range(REPEATS):
         start = time.perf_counter()
-        done = subprocess.run(argv, cwd=cwd, capture_output=True, text=True, check=False)
+        done = subprocess.run(argv, cwd=cwd, env=ENV, capture_output=True, text=True, check=False)
         walls.append(time.perf_counter() - start)
         if done.returncode != code:
             raise RuntimeError(f"{' '.join(argv[2:])}: exit {done.returncode}, expected {code}: {done.stderr[-500:]}")
@@ -41,7 +45,7 @@ def run() -> list[Result]:
             Result("unknown table", _median_wall([*SWEEP, "+table=no_such"], cwd, 2), "s", "<= 1", note),
             Result("bad value (data.seed=abc)", _median_wall([*SWEEP, *TABLE, "data.seed=abc"], cwd, 2), "s",
                    "<= 1", note)]
-        subprocess.run([*SWEEP, *TABLE], cwd=cwd, capture_output=True, check=True)  # the table, finished
+        subprocess.run([*SWEEP, *TABLE], cwd=cwd, env=ENV, capture_output=True, check=True)  # the table, finished
         results.append(Result("rerun of a finished smoke table", _median_wall([*SWEEP, *TABLE], cwd, 0), "s",
                               "<= 4", note + "; Table 1, 8 cells, all FINISHED"))
     return results

@@ -78,7 +78,7 @@ def test_fault_mid_sweep_is_the_last_line_after_the_progress_bar(fault, code, la
 
     def first_stage_done(*args):
         raise fault
-    monkeypatch.setattr("selfd.sweep.run.CellLogger.__call__", first_stage_done)
+    monkeypatch.setattr("selfd.sweep.cell_log.CellLogger.__call__", first_stage_done)
     status, err, _ = sweep_lines(run_cli, ONE_CELL)
     assert status == code and err[-1] == last and len([ln for ln in err if ln == last]) == 1
     assert all(ln.startswith("sweep architecture:") for ln in err[:-1]) and err[:-1]  # only bar redraws

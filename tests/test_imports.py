@@ -26,6 +26,8 @@ floor below it here.
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import selfd
@@ -157,3 +159,21 @@ def test_an_alias_only_re_exports_the_ground_floor():
     for module in ALIASES:
         path = ROOT.parent / (module.replace(".", "/") + ".py")
         assert {unit(m) for _, m in imports(path)} == {"core"}, f"{module} must only re-export selfd.core"
+
+
+# Start-up (docs/ARCHITECTURE.md): every cell of every table and its stage keys, composed in a fresh
+# process, with what a finished table's rerun then reads of the store; none of it loads these.
+HEAVY = ("torch", "mlflow", "pandas", "matplotlib", "pyarrow")
+COMPOSE = ("import sys; from selfd.sweep.cells import expand; from selfd.sweep.run import all_finished; "
+           "cells = expand(['+table=all', 'profile=smoke']); keys = {n.key for c in cells for n in c.plan.nodes.values()}; "
+           "all_finished(cells, 'sqlite:///' + sys.argv[1]); "
+           "print(len(cells), len(keys), *sorted(m for m in %r if m in sys.modules))" % (HEAVY,))
+
+
+def test_composing_every_cell_and_its_keys_loads_no_torch_mlflow_or_pandas(tmp_path):
+    db = tmp_path / "mlflow.db"
+    db.write_bytes(b"")  # an empty file: sqlite reads it as a database without tables
+    done = subprocess.run([sys.executable, "-c", COMPOSE, str(db)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    cells, keys, *loaded = done.stdout.split()
+    assert int(cells) > 50 and int(keys) > 100 and loaded == []

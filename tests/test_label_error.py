@@ -95,7 +95,8 @@ def test_condition_bins():
 
 
 def test_the_truth_labeler_labels_each_frame_with_its_truth(tmp_path):
-    from selfd.labelers import LabelerConfig, label
+    from selfd.labelers.config import LabelerConfig
+    from selfd.labelers.label import label
     store = web_store(tmp_path / "frames")
     labels = label(None, store, LabelerConfig(name="truth", queries=1), tmp_path / "labels" / LABELS)
     assert len(labels) == 16 and labels.manifest["counts"]["no_future"] == 10

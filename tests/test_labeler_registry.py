@@ -20,10 +20,13 @@ from selfd.data.pseudo import label_table
 from selfd.data.schema import K, Sample
 from selfd.data.store import Store, StoreWriter
 from selfd.errors import SelfdError
-from selfd.labelers import LABELERS, Labeler, LabelerConfig, get_labeler, label, labeler
+from selfd.labelers.config import LabelerConfig
+from selfd.labelers.label import label
+from selfd.labelers import registry
+from selfd.labelers.registry import BUILT_IN, LABELERS, Declared, Labeler, get_labeler, labeler
 from selfd.models import PlannerConfig, build_planner
 from selfd.stages import Node
-from selfd.stages.label import FIGURE
+from selfd.stages.files import FIGURE
 from selfd.sweep import cell_log, recipes
 from selfd.sweep.cells import expand
 
@@ -50,11 +53,22 @@ def declared(name: str) -> set[str]:
 
 def test_every_builtin_labeler_is_registered_and_has_its_conf():
     conf = {p.stem for p in (Path(__file__).parents[1] / "conf" / "labeler").glob("*.yaml")}
-    assert set(INPUTS) <= set(LABELERS) and conf == set(INPUTS)
+    assert set(INPUTS) == set(BUILT_IN) and conf == set(INPUTS)
     from selfd.sweep.schema import LABELER_NAMES  # what labeler.name may be, read without torch
     assert LABELER_NAMES == tuple(sorted(conf))
-    for name in INPUTS:
-        assert get_labeler(name).name == name and issubclass(get_labeler(name), Labeler)
+    for name in INPUTS:  # each module imported on first use; its class declares what BUILT_IN says
+        kind = get_labeler(name)
+        assert kind.name == name and issubclass(kind, Labeler) and LABELERS[name] is kind
+        assert Declared.of(kind) == BUILT_IN[name] == registry.declared(name)
+
+
+def test_a_labeler_that_declares_other_needs_than_built_in_lists_is_refused(monkeypatch):
+    class Changed(Labeler):
+        needs_vo = True
+    monkeypatch.delitem(LABELERS, "truth", raising=False)  # as if its module were being imported
+    with pytest.raises(SelfdError, match="'truth'.*make them agree"):
+        labeler("truth")(Changed)
+    assert "truth" not in LABELERS
 
 
 def test_the_recipe_builds_each_label_node_from_the_registry(selfd_cells):

@@ -17,10 +17,13 @@ from selfd.data.pseudo import LABELS, PseudoLabelDataset, PseudoLabels, is_compl
 from selfd.data.schema import K, Sample
 from selfd.data.store import Store, StoreWriter
 from selfd.errors import SelfdError
-from selfd.labelers import LabelerConfig, label, prior_queries, source_distribution, uniform_queries
+from selfd.labelers.config import LabelerConfig
+from selfd.labelers.label import label
+from selfd.labelers.sampling import prior_queries, source_distribution, uniform_queries
 from selfd.models import PlannerConfig, build_planner
 from selfd.train.loop import TrainConfig, train
-from selfd.vo import FrameEstimates, VOConfig, estimate_frames
+from selfd.vo.config import VOConfig
+from selfd.vo.frames import FrameEstimates, estimate_frames
 from selfd.world.generate import SplitSpec, setup_scene
 
 W, H = 64, 36

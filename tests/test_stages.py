@@ -69,6 +69,19 @@ def test_key_depends_on_config_inputs_and_version(monkeypatch):
         _ = Node("toy", {"name": object()}).key
 
 
+def test_every_listed_stage_registers_with_its_listed_module_and_version(monkeypatch):
+    from selfd.stages import registry
+    from selfd.stages.versions import STAGE_VERSIONS
+    for name, (module, version) in STAGE_VERSIONS.items():
+        found = registry.get_stage(name)  # imports the module on first use
+        assert (found.fn.__module__, found.version) == (module, version) and found.name == name
+        assert Node(name, {}).key == Node(name, {}).key  # the key reads the table, not the module
+    monkeypatch.setitem(registry.STAGE_VERSIONS, "toy", ("tests.test_stages", "1"))
+    with pytest.raises(SelfdError, match="'toy'.*version 2.*version 1: make them agree"):
+        stage("toy", version="2")(toy_stage)  # a bump beside the code but not in versions.py
+    assert registry.get_stage("toy").version == "1"
+
+
 def test_compute_once_then_hit_and_inputs_are_read(tmp_path):
     cache, CALLS[:] = Cache(tmp_path), []
     up = Node("toy", {"name": "up"})

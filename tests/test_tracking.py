@@ -16,6 +16,7 @@ import pytest
 
 from selfd.errors import SelfdError
 from selfd.tracking import Tracker, flatten_params, load_runs
+from selfd.tracking.finished import finished_cells
 from selfd.tracking.params import MAX_PARAM_VALUE
 from selfd.tracking.tracker import HOST_TAG, PID_TAG, PROCESS_TAG, TrackingError
 
@@ -90,6 +91,28 @@ def test_finished_cell_only_after_success(uri):
     assert tracker.finished_cells() == {"abc123"}
     with pytest.raises(SelfdError, match="cell_key"):
         tracker.finished_cell("a'b")
+
+
+def test_the_store_read_without_mlflow_agrees_with_the_tracker_or_says_nothing(uri, tmp_path):
+    tracker = Tracker(uri, "selfd/quick")
+    parent = tracker.start_sweep("sweep")
+    names = ["selfd/quick", "selfd/never_created"]
+    assert finished_cells(uri, names) is None  # the sweep's parent is RUNNING: only the Tracker may end it
+    for key in ("k1", "k2"):
+        with tracker.cell(parent, key, {}, {"cell_key": key}):
+            pass
+    with pytest.raises(RuntimeError), tracker.cell(parent, "failed", {}, {"cell_key": "k3"}):
+        raise RuntimeError("a failed cell is not finished")
+    tracker.end_sweep(parent)
+    assert finished_cells(uri, names) == {"selfd/quick": tracker.finished_cells(), "selfd/never_created": set()}
+    assert tracker.finished_cells() == {"k1", "k2"}
+    tracker.client.delete_run(tracker._search("tags.cell_key = 'k2'")[0].info.run_id)  # deleted in the UI
+    assert finished_cells(uri, ["selfd/quick"]) == {"selfd/quick": {"k1"}} == {"selfd/quick": tracker.finished_cells()}
+    garbage = tmp_path / "garbage.db"
+    garbage.write_text("not a database")
+    for other in ("http://localhost:5000", f"sqlite:///{tmp_path}/none.db", f"sqlite:///{garbage}"):
+        assert finished_cells(other, names) is None  # left to MLflow, which says what is wrong
+    assert not (tmp_path / "none.db").exists()
 
 
 def _log_one_cell(tracker: Tracker, parent: str, index: int) -> str:

@@ -14,7 +14,9 @@ from selfd.data.adapters.video import iter_samples as video_samples
 from selfd.data.schema import FORWARD, LEFT
 from selfd.data.store import Store, StoreWriter
 from selfd.errors import SelfdError
-from selfd.vo import VOConfig, estimate_frames, track_labels, video_odometry, video_root
+from selfd.vo.config import VOConfig
+from selfd.vo.frames import estimate_frames, track_labels, video_root
+from selfd.vo.odometry import video_odometry
 from selfd.vo.geometry import (
     ground_camera,
     intrinsic,

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from selfd.errors import SelfdError
-from selfd.stages import MANIFEST, STAGES, Cache
+from selfd.stages import MANIFEST, Cache, stage_names
 from selfd.stages.cache import TMP, recorded_runtime
 from selfd.stages.registry import KEY_CHARS
 
@@ -37,7 +37,7 @@ class StageUsage:
 
 def keyed_dirs(cache: Cache) -> Iterator[tuple[str, Path]]:
     """(stage, path) of every entry and temp dir in the folders of registered stages."""
-    for name in sorted(STAGES):
+    for name in stage_names():
         folder = cache.root / name
         if folder.is_dir():
             yield from ((name, p) for p in sorted(folder.iterdir()) if p.is_dir() and _KEY.fullmatch(p.name))
@@ -45,7 +45,7 @@ def keyed_dirs(cache: Cache) -> Iterator[tuple[str, Path]]:
 
 def usage(cache: Cache) -> list[StageUsage]:
     """Per registered stage that has a folder in the cache: its entries, the rest, the bytes."""
-    found = {name: StageUsage(name) for name in sorted(STAGES) if (cache.root / name).is_dir()}
+    found = {name: StageUsage(name) for name in stage_names() if (cache.root / name).is_dir()}
     for name, path in keyed_dirs(cache):
         use = found[name]
         (use.entries if (path / MANIFEST).is_file() else use.other).append(path)
@@ -98,8 +98,8 @@ def verify(cache: Cache, ref: str, **runtime) -> Verdict:
     """Recompute the entry `<stage>/<key prefix>` into a temp dir and compare the digests; it
     runs as recorded in its manifest, but for the StageContext fields given (not None)."""
     stage, sep, prefix = ref.strip("/").partition("/")
-    if not sep or not prefix or stage not in STAGES:
-        raise SelfdError(f"{ref!r}: expected <stage>/<key prefix> with a stage of {', '.join(sorted(STAGES))}")
+    if not sep or not prefix or stage not in stage_names():
+        raise SelfdError(f"{ref!r}: expected <stage>/<key prefix> with a stage of {', '.join(stage_names())}")
     entry = cache.find(stage, prefix)
     manifest = cache.manifest(f"{stage}/{entry.name}")
     recorded = recorded_runtime(manifest)

@@ -23,7 +23,7 @@ class MeasureArgs:
 def command(argv: list[str]):
     args = parse(MeasureArgs, argv, __doc__)
     from selfd.vo.measure import measure_vo
-    from selfd.vo.odometry import VOConfig
+    from selfd.vo.config import VOConfig
     camera = {"hfov_deg": args.hfov_deg, "camera_height": args.camera_height}
     cfg = VOConfig(**{k: v for k, v in camera.items() if v is not None})
     error = measure_vo(args.videos, cfg, args.fps, true_camera=args.true_camera, max_videos=args.max_videos)

@@ -7,11 +7,13 @@ labels hold several queries per frame (`whatifs`: the label stage's figure shows
 recipe (selfd/sweep/recipes.py) gives a label node the inputs its labeler declares, and
 `label` (label.py) hands the labeler exactly those in a `Given`; neither knows a labeler by name.
 To add a labeler: subclass Labeler (or TeacherLabeler in label.py, which asks the teacher for its
-queries' plans), decorate it with @labeler("name"), import its module from selfd/labelers/__init__.py
-and add conf/labeler/<name>.yaml.
+queries' plans), decorate it with @labeler("name"), list it in BUILT_IN with what it declares and
+add conf/labeler/<name>.yaml. BUILT_IN lets a sweep build its label nodes without importing the
+labelers' code (and torch) (docs/ARCHITECTURE.md, Start-up); registering checks the class agrees.
 """
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable, ClassVar
 
@@ -22,7 +24,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
     from selfd.data.store import Store
-    from selfd.labelers.label import LabelerConfig
+    from selfd.labelers.config import LabelerConfig
     from selfd.vo.frames import FrameEstimates
 
 
@@ -61,6 +63,28 @@ class Labeler:
         raise NotImplementedError
 
 
+@dataclass(frozen=True)
+class Declared:
+    """What a labeler declares (Labeler's class variables) and the module that registers it."""
+
+    module: str
+    needs_teacher: bool = False
+    needs_prior: bool = False
+    needs_vo: bool = False
+    whatifs: bool = False
+
+    @classmethod
+    def of(cls, kind: type[Labeler]) -> Declared:
+        return cls(kind.__module__, kind.needs_teacher, kind.needs_prior, kind.needs_vo, kind.whatifs)
+
+
+BUILT_IN: dict[str, Declared] = {
+    "whatif_uniform": Declared("selfd.labelers.label", needs_teacher=True, whatifs=True),
+    "whatif_prior": Declared("selfd.labelers.label", needs_teacher=True, needs_prior=True, whatifs=True),
+    "no_whatif": Declared("selfd.labelers.label", needs_teacher=True, needs_vo=True),
+    "vo": Declared("selfd.labelers.label", needs_vo=True),
+    "truth": Declared("selfd.labelers.truth"),
+}
 LABELERS: dict[str, type[Labeler]] = {}
 
 
@@ -72,14 +96,30 @@ def labeler(name: str) -> Callable[[type[Labeler]], type[Labeler]]:
         old = LABELERS.get(name)
         if old is not None and (old.__module__, old.__qualname__) != (cls.__module__, cls.__qualname__):
             raise SelfdError(f"labeler {name!r} is already registered ({old.__module__}.{old.__qualname__})")
+        if name in BUILT_IN and Declared.of(cls) != BUILT_IN[name]:
+            raise SelfdError(f"labeler {name!r}: {cls.__module__}.{cls.__qualname__} declares "
+                             f"{Declared.of(cls)}, BUILT_IN {BUILT_IN[name]}: make them agree")
         cls.name = name
         LABELERS[name] = cls
         return cls
     return register
 
 
+def _known(name: str) -> None:
+    if name not in BUILT_IN and name not in LABELERS:
+        raise SelfdError(f"unknown labeler {name!r}; expected one of {', '.join(dict.fromkeys([*BUILT_IN, *LABELERS]))}")
+
+
+def declared(name: str) -> Declared:
+    """What labeler `name` declares, its module not imported where BUILT_IN lists it."""
+    _known(name)
+    return BUILT_IN[name] if name in BUILT_IN else Declared.of(LABELERS[name])
+
+
 def get_labeler(name: str) -> type[Labeler]:
-    """The labeler registered as `name`; an unknown name is one SelfdError listing the known ones."""
+    """The labeler registered as `name` (a built-in one's module imported on first use); an
+    unknown name is one SelfdError listing the known ones."""
+    _known(name)
     if name not in LABELERS:
-        raise SelfdError(f"unknown labeler {name!r}; expected one of {', '.join(LABELERS)}")
+        importlib.import_module(BUILT_IN[name].module)
     return LABELERS[name]

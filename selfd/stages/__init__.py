@@ -1,13 +1,12 @@
 """Pipeline stages and their content-addressed cache (docs/ARCHITECTURE.md, Stages and the cache).
 
-Importing this package registers every stage. Adding one is a function decorated with
-`@stage(name, version)` in its own module, imported here.
+Adding a stage is a function decorated with `@stage(name, version)` in its own module, listed
+with its version in versions.py; `get_stage` imports a stage's module on first use, so importing
+this package loads no stage code (and no torch).
 """
-from selfd.stages import (blind, closed_loop, evaluate, label, label_error, odometry, prepare, statistics,  # noqa: F401
-                          suite, train, world_statistics)  # (registers the stages)
 from selfd.stages.cache import LOG, MANIFEST, Cache
-from selfd.stages.evaluate import METRICS
-from selfd.stages.registry import STAGES, Node, Stage, StageContext, get_stage, stage
+from selfd.stages.files import METRICS
+from selfd.stages.registry import STAGES, Node, Stage, StageContext, get_stage, stage, stage_names
 
 __all__ = ["LOG", "MANIFEST", "METRICS", "STAGES", "Cache", "Node", "Stage", "StageContext",
-           "get_stage", "stage"]
+           "get_stage", "stage", "stage_names"]

@@ -25,12 +25,9 @@ from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
 
-import torch
-
-from selfd.core.device import cpu_model
 from selfd.errors import SelfdError
 from selfd.process import locked
-from selfd.stages.registry import MANIFEST, STAGES, Node, Stage, StageContext, get_stage
+from selfd.stages.registry import MANIFEST, Node, Stage, StageContext, get_stage, stage_names
 
 LOG = "stage_log.jsonl"
 OWNER = ".owner.json"  # in a temp dir: the process computing it
@@ -56,11 +53,13 @@ def _write_json(path: Path, data: dict) -> None:
 
 def _runtime(ctx: StageContext) -> dict:
     """How the entry was computed, with the torch threads it used (CPU sums depend on them)."""
+    import torch  # here, not at the top: a sweep with nothing to compute never loads it
     return dataclasses.asdict(ctx) | {"threads": ctx.threads or torch.get_num_threads()}
 
 
 @contextmanager
 def _threads(n: int | None):
+    import torch
     before = torch.get_num_threads()
     torch.set_num_threads(n or before)
     try:
@@ -70,6 +69,7 @@ def _threads(n: int | None):
 
 
 def _write_manifest(folder: Path, node: Node, stage: Stage, ctx: StageContext, wall_s: float) -> None:
+    from selfd.core.device import cpu_model
     _write_json(folder / MANIFEST, {
         "stage": node.stage, "key": node.key, "version": stage.version, "label": node.label,
         "config": node.config, "inputs": node.inputs, "digest": stage.digest(folder),
@@ -142,7 +142,7 @@ class Cache:
 
     def sweep_stale(self, but: Path | None = None) -> None:
         """Remove what died attempts left in every stage's folder (resume state stays)."""
-        for tmp in (t for name in sorted(STAGES) for t in self.temp_dirs(name)):
+        for tmp in (t for name in stage_names() for t in self.temp_dirs(name)):
             if tmp != but:
                 self.remove(tmp, keep_resume=True)
 

@@ -26,13 +26,12 @@ from selfd.errors import SelfdError
 from selfd.evaluate.closed_loop import ClosedLoopConfig, ExpertPolicy, planner_policy
 from selfd.evaluate.controller import ControllerConfig, PIDGains
 from selfd.evaluate.suites import FAILURE_INDEX, FAILURE_STRIP, get_suite, run_suite
-from selfd.stages.evaluate import METRICS, SCENES
+from selfd.stages.files import METRICS, RECORDS, SCENES
 from selfd.stages.registry import StageContext, outputs_digest, stage
 from selfd.stages.train import load_planner
 from selfd.world.traffic import DriverProfile
 
 EPISODES = "episodes.json"
-RECORDS = "records"  # directory of the recorded episodes; its index is records/records.json
 _GAINS = ("speed_pid", "steer_pid")
 
 

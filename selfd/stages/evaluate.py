@@ -27,10 +27,10 @@ from selfd.evaluate.metrics import open_loop_tables
 from selfd.evaluate.predict import predict
 from selfd.evaluate.strata import strata_masks
 from selfd.stages.blind import load_model
+from selfd.stages.files import METRICS, SCENES
 from selfd.stages.prepare import open_store
 from selfd.stages.registry import StageContext, stage
 
-METRICS, SCENES = "metrics.json", "scenes.json"
 GREY = 128  # uint8 mid-grey: an image with no content, the same for every frame
 
 

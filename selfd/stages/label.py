@@ -16,22 +16,15 @@ from pathlib import Path
 from selfd.core.io import write_json
 from selfd.data.pseudo import PseudoLabels
 from selfd.labelers.figure import plot_whatif
-from selfd.labelers.label import LabelerConfig, label
-from selfd.stages.evaluate import METRICS
+from selfd.labelers.config import labeler_config
+from selfd.labelers.label import label
+from selfd.stages.files import FIGURE, METRICS
 from selfd.stages.odometry import ESTIMATES
 from selfd.stages.prepare import open_store
 from selfd.stages.registry import StageContext, stage
 from selfd.stages.train import LABELS, load_planner
 from selfd.vo.frames import FrameEstimates
-from selfd.vo.odometry import VOConfig
 
-FIGURE = "whatif.png"
-
-
-def labeler_config(d: dict) -> LabelerConfig:
-    values = dict(d)
-    vo = VOConfig(**values.pop("vo", {}))
-    return LabelerConfig(**values, vo=vo)
 
 
 def labels_digest(folder: Path) -> str:

@@ -27,7 +27,7 @@ from selfd.errors import SelfdError
 from selfd.evaluate.metrics import open_loop_tables
 from selfd.labelers.label import teacher_labels
 from selfd.labelers.truth import frame_truth
-from selfd.stages.evaluate import METRICS, SCENES
+from selfd.stages.files import METRICS, SCENES
 from selfd.stages.prepare import open_store
 from selfd.stages.registry import StageContext, stage
 from selfd.stages.statistics import RIG, clip_truth, with_clip_truth

@@ -11,20 +11,15 @@ per FrameEstimates array, selfd/vo/frames.py).
 """
 from __future__ import annotations
 
-from dataclasses import asdict
 from pathlib import Path
 
-from selfd.labelers.label import LabelerConfig, frame_estimates
+from selfd.labelers.config import LabelerConfig
+from selfd.labelers.label import frame_estimates
 from selfd.stages.prepare import open_store
 from selfd.stages.registry import StageContext, stage
-from selfd.vo.odometry import VOConfig
+from selfd.vo.config import VOConfig
 
 ESTIMATES = "estimates"  # the entry's FrameEstimates folder
-
-
-def odometry_config(cfg: LabelerConfig) -> dict:
-    """The odometry stage's config from a labeler's (its VO settings, nothing else)."""
-    return {"vo": asdict(cfg.vo), "command_threshold": cfg.command_threshold, "video_root": cfg.video_root}
 
 
 @stage("odometry", version="1")

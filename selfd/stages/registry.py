@@ -9,6 +9,7 @@ every global generator seeded from its config's seed, so a key also fixes its re
 from __future__ import annotations
 
 import hashlib
+import importlib
 import json
 import random
 from collections.abc import Callable, Iterator
@@ -17,10 +18,8 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
-import numpy as np
-import torch
-
 from selfd.errors import SelfdError
+from selfd.stages.versions import STAGE_VERSIONS
 
 KEY_CHARS = 20  # hex digits of the sha256 kept in directory names (80 bits)
 
@@ -98,6 +97,10 @@ def stage(name: str, version: str, resumable: bool = False, seed: str = "seed",
     """Register `fn(config, inputs, out, ctx)` as stage `name`; inputs maps name -> output dir.
     seed: where in the config its seed is; digest: what identifies its result (selfd-cache verify)."""
     def register(fn: StageFn) -> StageFn:
+        listed = STAGE_VERSIONS.get(name, (fn.__module__, version))
+        if listed != (fn.__module__, version):
+            raise SelfdError(f"stage {name!r}: {fn.__module__} declares version {version}, "
+                             f"selfd/stages/versions.py {listed[0]} version {listed[1]}: make them agree")
         STAGES[name] = Stage(name, version, fn, resumable, seed, digest)
         return fn
     return register
@@ -108,6 +111,8 @@ def seeded(seed: int) -> Iterator[None]:
     """Every global generator a stage may draw from (python, numpy, torch on CPU and CUDA) set
     from `seed` before it builds anything (model init, samplers, workers' base seeds), so a key
     determines its result whatever ran before in the process; the caller's states come back after."""
+    import numpy as np
+    import torch
     cuda = torch.cuda.is_initialized()
     saved = (random.getstate(), np.random.get_state(), torch.get_rng_state(),
              torch.cuda.get_rng_state_all() if cuda else None)
@@ -124,10 +129,23 @@ def seeded(seed: int) -> Iterator[None]:
             torch.cuda.set_rng_state_all(saved[3])
 
 
+def stage_names() -> list[str]:
+    """Every stage, listed or registered (a test's own), imported or not."""
+    return sorted(set(STAGE_VERSIONS) | set(STAGES))
+
+
 def get_stage(name: str) -> Stage:
+    """The registered stage `name`, its module imported on first use (selfd/stages/versions.py)."""
+    if name not in STAGES and name in STAGE_VERSIONS:
+        importlib.import_module(STAGE_VERSIONS[name][0])
     if name not in STAGES:
-        raise SelfdError(f"unknown stage {name!r}; known: {', '.join(sorted(STAGES))}")
+        raise SelfdError(f"unknown stage {name!r}; known: {', '.join(stage_names())}")
     return STAGES[name]
+
+
+def stage_version(name: str) -> str:
+    """A stage's code version, without importing its module where versions.py lists it."""
+    return STAGE_VERSIONS[name][1] if name in STAGE_VERSIONS else get_stage(name).version
 
 
 def _canonical(obj) -> str:
@@ -148,7 +166,7 @@ class Node:
 
     @cached_property
     def key(self) -> str:
-        spec = {"stage": self.stage, "version": get_stage(self.stage).version,
+        spec = {"stage": self.stage, "version": stage_version(self.stage),
                 "config": self.config, "inputs": self.inputs}
         return hashlib.sha256(_canonical(spec).encode()).hexdigest()[:KEY_CHARS]
 

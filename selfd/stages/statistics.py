@@ -18,7 +18,7 @@ import pandas as pd
 from selfd.core.io import write_json
 from selfd.data.prepare import videos_folder
 from selfd.errors import SelfdError
-from selfd.stages.evaluate import METRICS
+from selfd.stages.files import METRICS
 from selfd.stages.prepare import open_store
 from selfd.stages.registry import StageContext, stage
 from selfd.world.webvideo import TRUTH_SUFFIX

@@ -21,7 +21,7 @@ from selfd.data.store import Store
 from selfd.evaluate.metrics import path_headings
 from selfd.evaluate.strata import MOVING, final_speed, has_lead
 from selfd.labelers.truth import frame_truth
-from selfd.stages.evaluate import METRICS
+from selfd.stages.files import METRICS
 from selfd.stages.prepare import open_store
 from selfd.stages.registry import StageContext, stage
 

@@ -8,11 +8,10 @@ import time
 from pathlib import Path
 
 from selfd.errors import SelfdError
-from selfd.labelers.registry import get_labeler
+from selfd.labelers.registry import declared
 from selfd.process import locked
 from selfd.stages import METRICS, Cache, Node
-from selfd.stages.evaluate import SCENES
-from selfd.stages.label import FIGURE
+from selfd.stages.files import FIGURE, SCENES
 from selfd.sweep.cells import Cell
 from selfd.sweep.executors import describe
 from selfd.tracking.details import cell_curves, cell_datasets, cell_span, stage_runtime, stage_seconds
@@ -68,7 +67,7 @@ def cell_tags(cell: Cell) -> dict[str, str]:
 
 def _belongs(node: Node, name: str) -> bool:
     """A label stage draws its figure for every labeler; only a what-if one's shows what-ifs."""
-    return name != FIGURE or get_labeler(node.config["labeler"]["name"]).whatifs
+    return name != FIGURE or declared(node.config["labeler"]["name"]).whatifs
 
 
 def sweep_config(cells: list[Cell]) -> dict:

@@ -24,7 +24,7 @@ import dataclasses
 from selfd.errors import SelfdError
 from selfd.evaluate.suites import get_suite, make_routes
 from selfd.stages import Node
-from selfd.stages.closed_loop import RECORDS
+from selfd.stages.files import RECORDS
 from selfd.sweep.build import CellPlan, evaluate_node, train_node
 from selfd.sweep.recipes import selfd_student
 

@@ -13,10 +13,10 @@ label_error: the labeler's pseudo-labels against the web clips' truth (selfd/sta
 from __future__ import annotations
 
 from selfd.errors import SelfdError
-from selfd.labelers.registry import get_labeler
+from selfd.labelers.config import labeler_config, odometry_config
+from selfd.labelers.registry import declared
 from selfd.stages import Node
-from selfd.stages.label import FIGURE, labeler_config
-from selfd.stages.odometry import odometry_config
+from selfd.stages.files import FIGURE
 from selfd.sweep.build import CellPlan, evaluate_targets, prepare_node, source_node, train_node
 
 STUDENTS = ("pretrained", "finetuned")
@@ -33,7 +33,7 @@ def label_node(plan: CellPlan, cfg: dict, frames: Node, teacher: Node | None, so
     (selfd/labelers/registry.py): `teacher` when it needs_teacher, `source` when it needs_prior,
     the frames' visual odometry (a node added to the plan) when it needs_vo."""
     labeler = dict(cfg["labeler"]) | {"seed": cfg["seed"]}
-    kind = get_labeler(labeler["name"])
+    kind = declared(labeler["name"])
     inputs = {"frames": frames.ref}
     if kind.needs_vo:
         vo = Node("odometry", odometry_config(labeler_config(labeler)), {"frames": frames.ref},
@@ -69,7 +69,7 @@ def selfd_student(plan: CellPlan, cfg: dict, source: Node, frames: Node, name: s
         teacher = plan.add(f"finetune.{i}", train_node(cfg, source, f"fine-tune {name} iteration {i}",
                                                        init=pretrained))
         plan.metrics[f"label{i}"] = labels
-    if get_labeler(cfg["labeler"]["name"]).whatifs:  # the figure shows each frame's what-if plans
+    if declared(cfg["labeler"]["name"]).whatifs:  # the figure shows each frame's what-if plans
         plan.artifacts.append((labels, FIGURE))
     return pretrained if student == "pretrained" else teacher
 
@@ -116,7 +116,7 @@ def label_error(cfg: dict, name: str) -> CellPlan:
     by its teacher at each frame's driven speed and command (its labels sit at other queries)."""
     plan = CellPlan()
     source, frames = source_node(plan, cfg), unlabelled_node(plan, cfg)
-    kind = get_labeler(cfg["labeler"]["name"])
+    kind = declared(cfg["labeler"]["name"])
     teacher = plan.add("teacher", train_node(cfg, source, f"train teacher ({name})")) if kind.needs_teacher else None
     if kind.whatifs:
         inputs = {"frames": frames.ref, "teacher": teacher.ref}

@@ -17,7 +17,6 @@ from tqdm import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
 
 from selfd.stages import Cache, Node, StageContext
-from selfd.sweep.cell_log import CellLogger
 from selfd.sweep.cells import Cell
 from selfd.sweep.executors import OnDone, describe, make_executor, schedule
 from selfd.tracking.reader import experiment_name
@@ -176,11 +175,21 @@ def run_nodes(nodes: list[Node], settings: Settings, on_done: OnDone | None = No
     return counts
 
 
+def all_finished(cells: list[Cell], uri: str) -> bool:
+    """Whether the store says, without MLflow, that every cell is FINISHED (selfd/tracking/finished.py)."""
+    from selfd.tracking.finished import finished_cells
+    names = {t: experiment_name(t) for t in dict.fromkeys(c.table for c in cells)}
+    finished = finished_cells(uri, list(names.values()))
+    return finished is not None and all(c.key in finished[names[c.table]] for c in cells)
+
+
 def run_sweep(cells: list[Cell], settings: Settings, tracker_factory: Callable | None = None,
               name: str = "sweep") -> SweepResult:
     """Compute and log every cell not yet FINISHED in its table's experiment `selfd/<table>`."""
     start = time.perf_counter()
     if tracker_factory is None:
+        if all_finished(cells, settings.tracking_uri):  # a finished table's rerun: no MLflow to load
+            return SweepResult(cells=len(cells), skipped=len(cells), wall_s=time.perf_counter() - start)
         from selfd.tracking import Tracker as tracker_factory
     trackers = {t: tracker_factory(settings.tracking_uri, experiment_name(t))
                 for t in dict.fromkeys(c.table for c in cells)}
@@ -194,6 +203,7 @@ def run_sweep(cells: list[Cell], settings: Settings, tracker_factory: Callable |
         tags = {"profile": first["profile"]["name"], "data": first["data"]["family"],
                 "executor": settings.executor["name"], "cells": str(len(pending))}
         parents = {t: trackers[t].start_sweep(name, tags | {"table": t}) for t in tables}
+        from selfd.sweep.cell_log import CellLogger  # (torch: it reads what the stages wrote)
         logger = CellLogger(pending, trackers, parents, Cache(settings.cache_dir))
         status = "FAILED"
         try:

@@ -14,11 +14,13 @@ import shutil
 import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from selfd.errors import SelfdError
 from selfd.tracking.tracker import PARENT_TAG, _client, sqlite_path
+
+if TYPE_CHECKING:  # pandas loads with the first run table, not with the sweep that names experiments
+    import pandas as pd
 
 BASE_COLUMNS = ["run_id", "run_name", "parent_run_id", "start_time", "end_time", "config_digest", "scenes"]
 SCENES = "scenes.json"      # per-scene metrics, logged by the sweep's cells (selfd/sweep/cell_log.py)
@@ -116,6 +118,7 @@ def run_records(uri: str, table: str) -> list[dict]:
 def records_frame(records: Iterable[dict]) -> pd.DataFrame:
     """Records as the report's run table, oldest first: the BASE_COLUMNS, then `tags.<k>` and
     `params.<k>` (strings) and `metrics.<k>` (floats); `scenes` is an object column."""
+    import pandas as pd
     rows = []
     for r in records:
         row = {k: r.get(k) for k in BASE_COLUMNS}

@@ -1,6 +1,3 @@
-"""Monocular visual odometry for web driving video (Table 2's VO rows)."""
-from selfd.vo.frames import FrameEstimates, estimate_frames, rows_by_video, track_labels, video_root
-from selfd.vo.odometry import VideoOdometry, VOConfig, video_odometry
-
-__all__ = ["FrameEstimates", "VOConfig", "VideoOdometry", "estimate_frames", "rows_by_video",
-           "track_labels", "video_odometry", "video_root"]
+"""Monocular visual odometry for web driving video (Table 2's VO rows): config.py (VOConfig),
+odometry.py (one video), frames.py (a store's frames), measure.py (its errors on the web preset).
+The package imports none of them: a labeler's config needs VOConfig without OpenCV."""

@@ -24,7 +24,8 @@ from selfd.core.tracks import Horizon, PoseTrack
 from selfd.data.schema import FORWARD, command_from_waypoints, to_ego_frame
 from selfd.data.store import Store
 from selfd.errors import SelfdError
-from selfd.vo.odometry import VOConfig, video_odometry
+from selfd.vo.config import VOConfig
+from selfd.vo.odometry import video_odometry
 
 
 @dataclass

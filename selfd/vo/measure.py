@@ -30,7 +30,8 @@ from selfd.core.tracks import Horizon, PoseTrack
 from selfd.data.schema import FORWARD
 from selfd.errors import SelfdError
 from selfd.vo.frames import track_labels
-from selfd.vo.odometry import VOConfig, video_odometry
+from selfd.vo.config import VOConfig
+from selfd.vo.odometry import video_odometry
 from selfd.world.webvideo import TRUTH_SUFFIX
 
 
