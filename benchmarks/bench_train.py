@@ -61,9 +61,10 @@ def _image(batch: dict, channels_last: bool) -> torch.Tensor:
     return batch["image"].contiguous(memory_format=torch.channels_last) if channels_last else batch["image"]
 
 
-def raw_steps(batch: dict, fused: bool, channels_last: bool, compile: bool = False, **planner):
+def raw_steps(batch: dict, fused: bool, channels_last: bool, compile: bool = False, bf16: bool = False, **planner):
     """A call of STEPS forward + loss + backward + Adam steps on one batch already in memory
-    (through torch.compile where `compile`); made with one warm-up call."""
+    (through torch.compile where `compile`, under bf16 autocast where `bf16`); made with one
+    warm-up call."""
     net = model(channels_last, **planner)
     opt = torch.optim.Adam(net.parameters(), 1e-3, fused=fused)
     image = _image(batch, channels_last)
@@ -71,8 +72,9 @@ def raw_steps(batch: dict, fused: bool, channels_last: bool, compile: bool = Fal
 
     def run() -> None:
         for _ in range(STEPS):
-            out = forward(image, batch["speed"], batch["command"])
-            loss, _ = planner_loss(net, out, batch, LossConfig())
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                out = forward(image, batch["speed"], batch["command"])
+                loss, _ = planner_loss(net, out, batch, LossConfig())
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

@@ -84,10 +84,11 @@ def test_every_table_fills_every_column(smoke_sweeps):
 
 def test_tables_share_their_stages(smoke_sweeps):
     results, root = smoke_sweeps
-    # Table 3's cells are Table 2's stages but for the relit twins: 4 prepares, 7 rows x 4 evaluations
-    assert results["harsh"].counts.computed == 4 + 7 * 4
+    # Table 3's cells are Table 2's stages but for the relit twins: 4 prepares, 9 rows x 4 evaluations
+    # (its ceilings' trainings too: a twin's oracle_target is its target's, trained on that train split)
+    assert results["harsh"].counts.computed == 4 + 9 * 4
     iterations = results["iterations"].counts
-    assert iterations.computed == 3 + 2 * 3  # iteration 2: label, pre-train, fine-tune; 3 targets x 2 students
+    assert iterations.computed == 3 + 2 * 3  # iteration 2: label, pre-train, fine-tune; 3 targets x 2 students (ceilings: Table 2's)
     cache = Cache(root / "cache")
     assert count(cache, "computed", "label") == 5 + 1 + 2 + 1  # Table 2 (truth_web too), iteration 2, hours, Waymo as source
 

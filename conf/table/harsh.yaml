@@ -15,6 +15,10 @@ rows:
   pretrained: [selfd.evaluate=pretrained]
   finetuned: [selfd.evaluate=finetuned]
   grey_finetuned: [selfd.evaluate=finetuned, eval_image=grey]  # control, as grey_bev_planner
+  # ceilings (Table 2's trainings): the planner trained on each target's own train split (a relit
+  # twin: its target's), and SelfD fine-tuned on the web clips' true labels
+  oracle_target: [table.cell=oracle_target]
+  truth_web: [selfd.evaluate=finetuned, labeler=truth]
 columns:
   - {target: nuscenes_singapore, subset: night}
   - {target: argoverse, subset: rain}

@@ -11,6 +11,8 @@ rows:
   iter1_finetuned: [selfd.iterations=1, selfd.evaluate=finetuned]
   iter2_pretrained: [selfd.iterations=2, selfd.evaluate=pretrained]
   iter2_finetuned: [selfd.iterations=2, selfd.evaluate=finetuned]
+  oracle_target: [table.cell=oracle_target]  # ceiling: the planner trained on each target's own labelled train split (Table 2's)
+  truth_web: [selfd.iterations=1, selfd.evaluate=finetuned, labeler=truth]  # ceiling: iteration 1 with the web clips' true labels (Table 2's)
 columns:
   - {target: nuscenes_singapore, subset: all}
   - {target: argoverse, subset: all}

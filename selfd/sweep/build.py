@@ -121,11 +121,15 @@ def supervised(cfg: dict, name: str) -> CellPlan:
 def oracle_target(cfg: dict, name: str) -> CellPlan:
     """The ceiling on each target (issue 27): the same planner and recipe trained on that
     target's own labelled train split, evaluated on its val split. Never a method: it reads the
-    targets' labels, which every other row only ever sees in evaluation."""
+    targets' labels, which every other row only ever sees in evaluation. A relit twin (Table 3:
+    a target's val scenes all at day or all at night) is a val split only: its ceiling is its
+    target's, trained on that target's train split."""
     plan = CellPlan()
     for target in cfg["targets"]:
-        train = plan.add(f"prepare.{target}.train", prepare_node(cfg, target, "train"))
-        model = plan.add(f"train.{target}", train_node(cfg, train, f"train {name} on {target}"))
+        entry = dataset_entry(cfg, target)
+        own = entry["source"] if entry.get("time_of_day") else target
+        train = plan.add(f"prepare.{own}.train", prepare_node(cfg, own, "train"))
+        model = plan.add(f"train.{target}", train_node(cfg, train, f"train {name} on {own}"))
         val = plan.add(f"prepare.{target}.val", prepare_node(cfg, target, "val"))
         plan.metrics[target] = plan.add(f"evaluate.{target}",
                                         evaluate_node(cfg, model.ref, val.ref, f"evaluate {name} on {target}"))

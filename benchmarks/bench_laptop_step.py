@@ -1,0 +1,54 @@
+"""What each tried change to the laptop planner's training step gives, per core, as the tables
+train it: one process per core, one torch thread each (`executor=processes`,
+`executor.threads_per_worker=1`; bench_threads measures that layout against one process on both
+cores). Raw steps (forward, loss, backward, fused Adam; channels_last) on one batch in memory,
+interleaved in one process at 1 thread, against today's step and the fp32 peak of one core.
+
+- bf16 autocast: oneDNN's bf16 convolutions (AVX512-BF16 / AMX where the CPU has them); other
+  numbers than fp32, so it would be an opt-in, not the default.
+- batch 64: twice the work per kernel; another recipe (steps, learning-rate schedule), so only
+  its rate per sample is measured here.
+"""
+from __future__ import annotations
+
+import shutil
+import tempfile
+
+import torch
+
+from benchmarks.bench_train import BATCH, LAPTOP, STEPS, _batch, _dataset, model, raw_steps
+from benchmarks.harness import Result
+from benchmarks.limits import conv_gflops, conv_seconds, gemm_gflops, gemm_seconds, interleaved, training_flops
+
+ROUNDS = 5
+TODAY = "today: fp32, batch 32"
+VARIANTS = {TODAY: (False, 1), "bf16 autocast, batch 32": (True, 1), "fp32, batch 64": (False, 2),
+            "bf16 autocast, batch 64": (True, 2)}  # name -> (bf16, batch multiple)
+
+
+def _doubled(batch: dict, times: int) -> dict:
+    return {k: v.repeat(times, *[1] * (v.dim() - 1)) for k, v in batch.items()}
+
+
+def run() -> list[Result]:
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    tmp = tempfile.mkdtemp()
+    try:
+        small = _batch(_dataset(tmp, LAPTOP["image_size"]))
+        flops = sum(training_flops(model(**LAPTOP), small)) / 1e9
+        fns = {name: raw_steps(_doubled(small, k), fused=True, channels_last=True, bf16=bf16, **LAPTOP)
+               for name, (bf16, k) in VARIANTS.items()}
+        fns["gemm"], fns["conv"] = gemm_seconds(), conv_seconds()
+        step = interleaved(fns, ROUNDS)
+    finally:
+        torch.set_num_threads(threads)
+        shutil.rmtree(tmp, ignore_errors=True)
+    peak = max(gemm_gflops(step.pop("gemm")), conv_gflops(step.pop("conv")))
+    rate = {name: STEPS * BATCH * VARIANTS[name][1] / s for name, s in step.items()}
+    note = (f"{LAPTOP['backbone']} {LAPTOP['image_size'][0]}x{LAPTOP['image_size'][1]}, fused Adam + channels_last, "
+            f"1 thread; one core's fp32 peak {peak:.1f} GFLOP/s")
+    rows = [Result(f"laptop step per core, {name}", r, "samples/s", note=f"{100 * r * flops / peak:.1f} % of the "
+                   f"fp32 peak at {flops:.3f} GFLOP/sample; {note}") for name, r in rate.items()]
+    return rows + [Result(f"laptop step per core, {name} / today", r / rate[TODAY], "x", ">= 1.7", note)
+                   for name, r in rate.items() if name != TODAY]
