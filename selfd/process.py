@@ -35,3 +35,24 @@ def locked(path: Path, wait: bool = True):
         finally:
             if held:
                 fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def reset_peak_memory() -> None:
+    """Restart the kernel's record of this process's peak resident memory (Linux VmHWM); a no-op
+    where /proc cannot do it."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        pass
+
+
+def peak_memory_mb() -> float | None:
+    """This process's peak resident memory in MiB since it started or since reset_peak_memory
+    (Linux VmHWM; None elsewhere). Processes it starts are not counted."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return round(int(line.split()[1]) / 1024, 1)
+    except (OSError, ValueError, IndexError):
+        pass
+    return None

@@ -52,6 +52,13 @@ def toy_resumable(config, inputs, out, ctx):
     (out / "value.txt").write_text("resumed from " + partial.read_text())
 
 
+@stage("toy_memory", version="1")
+def toy_memory(config, inputs, out, ctx):
+    """Holds config["mb"] MiB for a moment."""
+    held = np.ones(config["mb"] << 20, np.uint8)
+    (out / "value.txt").write_text(str(int(held[-1])))
+
+
 def events(cache: Cache, event: str) -> list[dict]:
     return [e for e in cache.events() if e["event"] == event]
 
@@ -80,6 +87,17 @@ def test_every_listed_stage_registers_with_its_listed_module_and_version(monkeyp
     with pytest.raises(SelfdError, match="'toy'.*version 2.*version 1: make them agree"):
         stage("toy", version="2")(toy_stage)  # a bump beside the code but not in versions.py
     assert registry.get_stage("toy").version == "1"
+
+
+@pytest.mark.skipif(not Path("/proc/self/clear_refs").exists(), reason="peak memory is read from Linux /proc")
+def test_each_stage_records_its_own_peak_memory(tmp_path):
+    cache = Cache(tmp_path)
+    big, small = Node("toy_memory", {"mb": 300}), Node("toy_memory", {"mb": 1})
+    for node in (big, small):  # one process, the big stage first: the small one's peak is its own
+        cache.ensure(node, CTX)
+    peak = {n: cache.manifest(n.ref)["peak_rss_mb"] for n in (big, small)}
+    assert peak[big] > peak[small] + 250
+    assert [e["peak_rss_mb"] for e in events(cache, "computed")] == [peak[big], peak[small]]
 
 
 def test_compute_once_then_hit_and_inputs_are_read(tmp_path):

@@ -26,7 +26,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from selfd.errors import SelfdError
-from selfd.process import locked
+from selfd.process import locked, peak_memory_mb, reset_peak_memory
 from selfd.stages.registry import MANIFEST, Node, Stage, StageContext, get_stage, stage_names
 
 LOG = "stage_log.jsonl"
@@ -68,13 +68,14 @@ def _threads(n: int | None):
         torch.set_num_threads(before)
 
 
-def _write_manifest(folder: Path, node: Node, stage: Stage, ctx: StageContext, wall_s: float) -> None:
+def _write_manifest(folder: Path, node: Node, stage: Stage, ctx: StageContext, wall_s: float,
+                    peak_mb: float | None) -> None:
     from selfd.core.device import cpu_model
     _write_json(folder / MANIFEST, {
         "stage": node.stage, "key": node.key, "version": stage.version, "label": node.label,
         "config": node.config, "inputs": node.inputs, "digest": stage.digest(folder),
-        "runtime": _runtime(ctx), "wall_s": round(wall_s, 3), "host": socket.gethostname(),
-        "cpu": cpu_model(), "pid": os.getpid(),
+        "runtime": _runtime(ctx), "wall_s": round(wall_s, 3), "peak_rss_mb": peak_mb,
+        "host": socket.gethostname(), "cpu": cpu_model(), "pid": os.getpid(),
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds")})
 
 
@@ -173,13 +174,14 @@ class Cache:
         tmp.mkdir(parents=True, exist_ok=True)
         _write_json(tmp / OWNER, {"pid": os.getpid(), "host": socket.gethostname(), "started": time.time()})
         self.log(node, "started", resumed=resumed)
+        reset_peak_memory()  # the stage's own peak, not an earlier stage's of this worker
         start = time.perf_counter()
         try:
             with _threads(ctx.threads):  # as recorded in the manifest, and as recompute() runs it
                 stage.run(node.config, inputs, tmp, ctx)
-            wall = time.perf_counter() - start
+            wall, peak = time.perf_counter() - start, peak_memory_mb()
             (tmp / OWNER).unlink()
-            _write_manifest(tmp, node, stage, ctx, wall)  # the result's digest may fail too
+            _write_manifest(tmp, node, stage, ctx, wall, peak)  # the result's digest may fail too
         except BaseException as e:  # a SIGKILL runs nothing here: the next start sweeps it
             if isinstance(e, Exception):
                 self.log(node, "failed", error=str(e).splitlines()[0][:300] if str(e) else type(e).__name__)
@@ -187,7 +189,7 @@ class Cache:
                 shutil.rmtree(tmp, ignore_errors=True)
             raise
         os.rename(tmp, final)
-        self.log(node, "computed", wall_s=round(wall, 3))
+        self.log(node, "computed", wall_s=round(wall, 3), peak_rss_mb=peak)
 
     def recompute(self, entry: Path, out: Path, ctx: StageContext | None = None) -> tuple[str, str]:
         """Compute a complete entry again into `out` from its recorded config and inputs, with

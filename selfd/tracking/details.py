@@ -38,9 +38,16 @@ def cell_span(nodes, cache, since: float) -> tuple[float, float] | None:
 
 
 def stage_seconds(roles: dict, cache) -> dict[str, float]:
-    """`stage_s/<role>`: each complete stage's wall time (a cache hit's from when it was computed)."""
-    return {f"stage_s/{_key(role)}": float(cache.manifest(n.ref)["wall_s"])
-            for role, n in roles.items() if cache.complete(n.ref)}
+    """`stage_s/<role>`: each complete stage's wall time (a cache hit's from when it was computed),
+    and `stage_mb/<role>` its process's peak resident memory where its manifest has it."""
+    out = {}
+    for role, n in roles.items():
+        if cache.complete(n.ref):
+            m = cache.manifest(n.ref)
+            out[f"stage_s/{_key(role)}"] = float(m["wall_s"])
+            if m.get("peak_rss_mb") is not None:
+                out[f"stage_mb/{_key(role)}"] = float(m["peak_rss_mb"])
+    return out
 
 
 def stage_runtime(nodes, cache) -> dict[str, str]:
