@@ -141,3 +141,17 @@ def test_table_times_counts_a_stage_shared_by_tables_once(smoke_sweeps):
     assert sum(both.values()) < sum(sum(s.values()) for s, _, _ in alone)
     for stage in set(both) - twins:
         assert both[stage] == pytest.approx(alone[0][0][stage])
+
+
+def test_hours_cost_reads_each_hours_point_from_the_cache(smoke_sweeps):
+    from benchmarks.hours_cost import STEPS, hours_costs, table
+    _, root = smoke_sweeps
+    points = hours_costs([*SMOKE, f"cache_dir={root / 'cache'}"])
+    assert [p["hours"] for p in points] == [0.5, 1.0, 1.5]
+    assert [p["frames"] for p in points] == sorted({p["frames"] for p in points})  # more hours, more web frames
+    for p in points:
+        for step in [*STEPS, "evaluate"]:
+            wall, peak = p[step]
+            assert wall > 0 and peak > 100  # MiB of a process that has loaded torch
+    rows = table(points).splitlines()
+    assert len(rows) == 2 + 3 and rows[2].endswith("| 1.00x | 1.00x |")
