@@ -8,6 +8,7 @@ interleaved in one process at 1 thread, against today's step and the fp32 peak o
   numbers than fp32, so it would be an opt-in, not the default.
 - batch 64: twice the work per kernel; another recipe (steps, learning-rate schedule), so only
   its rate per sample is measured here.
+- resnet18_w32: the wider planner of the capacity curve (issue 28), what its trainings would cost.
 """
 from __future__ import annotations
 
@@ -22,8 +23,10 @@ from benchmarks.limits import conv_gflops, conv_seconds, gemm_gflops, gemm_secon
 
 ROUNDS = 5
 TODAY = "today: fp32, batch 32"
-VARIANTS = {TODAY: (False, 1), "bf16 autocast, batch 32": (True, 1), "fp32, batch 64": (False, 2),
-            "bf16 autocast, batch 64": (True, 2)}  # name -> (bf16, batch multiple)
+WIDE = "resnet18_w32 (twice the width), fp32, batch 32"
+VARIANTS = {TODAY: (False, 1, LAPTOP), "bf16 autocast, batch 32": (True, 1, LAPTOP),  # name -> (bf16, batch
+            "fp32, batch 64": (False, 2, LAPTOP), "bf16 autocast, batch 64": (True, 2, LAPTOP),  # multiple, planner)
+            WIDE: (False, 1, LAPTOP | {"backbone": "resnet18_w32"})}
 
 
 def _doubled(batch: dict, times: int) -> dict:
@@ -36,9 +39,9 @@ def run() -> list[Result]:
     tmp = tempfile.mkdtemp()
     try:
         small = _batch(_dataset(tmp, LAPTOP["image_size"]))
-        flops = sum(training_flops(model(**LAPTOP), small)) / 1e9
-        fns = {name: raw_steps(_doubled(small, k), fused=True, channels_last=True, bf16=bf16, **LAPTOP)
-               for name, (bf16, k) in VARIANTS.items()}
+        flops = {name: sum(training_flops(model(**planner), small)) / 1e9 for name, (_, _, planner) in VARIANTS.items()}
+        fns = {name: raw_steps(_doubled(small, k), fused=True, channels_last=True, bf16=bf16, **planner)
+               for name, (bf16, k, planner) in VARIANTS.items()}
         fns["gemm"], fns["conv"] = gemm_seconds(), conv_seconds()
         step = interleaved(fns, ROUNDS)
     finally:
@@ -48,7 +51,7 @@ def run() -> list[Result]:
     rate = {name: STEPS * BATCH * VARIANTS[name][1] / s for name, s in step.items()}
     note = (f"{LAPTOP['backbone']} {LAPTOP['image_size'][0]}x{LAPTOP['image_size'][1]}, fused Adam + channels_last, "
             f"1 thread; one core's fp32 peak {peak:.1f} GFLOP/s")
-    rows = [Result(f"laptop step per core, {name}", r, "samples/s", note=f"{100 * r * flops / peak:.1f} % of the "
-                   f"fp32 peak at {flops:.3f} GFLOP/sample; {note}") for name, r in rate.items()]
-    return rows + [Result(f"laptop step per core, {name} / today", r / rate[TODAY], "x", ">= 1.7", note)
-                   for name, r in rate.items() if name != TODAY]
+    rows = [Result(f"laptop step per core, {name}", r, "samples/s", note=f"{100 * r * flops[name] / peak:.1f} % of the "
+                   f"fp32 peak at {flops[name]:.3f} GFLOP/sample; {note}") for name, r in rate.items()]
+    return rows + [Result(f"laptop step per core, {name} / today", r / rate[TODAY], "x",
+                          "" if name == WIDE else ">= 1.7", note) for name, r in rate.items() if name != TODAY]
