@@ -49,8 +49,8 @@ def run() -> list[Result]:
         shutil.rmtree(tmp, ignore_errors=True)
     peak = max(gemm_gflops(step.pop("gemm")), conv_gflops(step.pop("conv")))
     rate = {name: STEPS * BATCH * VARIANTS[name][1] / s for name, s in step.items()}
-    note = (f"{LAPTOP['backbone']} {LAPTOP['image_size'][0]}x{LAPTOP['image_size'][1]}, fused Adam + channels_last, "
-            f"1 thread; one core's fp32 peak {peak:.1f} GFLOP/s")
+    note = (f"{LAPTOP['backbone']} unless named, {LAPTOP['image_size'][0]}x{LAPTOP['image_size'][1]}, fused Adam + "
+            f"channels_last, 1 thread; one core's fp32 peak {peak:.1f} GFLOP/s")
     rows = [Result(f"laptop step per core, {name}", r, "samples/s", note=f"{100 * r * flops[name] / peak:.1f} % of the "
                    f"fp32 peak at {flops[name]:.3f} GFLOP/sample; {note}") for name, r in rate.items()]
     return rows + [Result(f"laptop step per core, {name} / today", r / rate[TODAY], "x",
