@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from selfd.errors import SelfdError
-from selfd.stages import MANIFEST, Cache, Node, StageContext, stage
+from selfd.stages import MANIFEST, METRICS, Cache, Node, StageContext, stage
 from selfd.process import locked
 from selfd.stages.cache import OWNER
 from selfd.stages.statistics import clip_truth, rig_spread, scene_counts, with_clip_truth
@@ -98,6 +98,37 @@ def test_each_stage_records_its_own_peak_memory(tmp_path):
     peak = {n: cache.manifest(n.ref)["peak_rss_mb"] for n in (big, small)}
     assert peak[big] > peak[small] + 250
     assert [e["peak_rss_mb"] for e in events(cache, "computed")] == [peak[big], peak[small]]
+
+
+@stage("toy_digest", version="1", digest_version="2")
+def toy_digest(config, inputs, out, ctx):
+    (out / "value.txt").write_text(config["name"])
+
+
+def test_verify_compares_a_recorded_digest_only_when_the_same_digest_function_made_it(tmp_path):
+    from selfd.cache import verify
+    cache, node = Cache(tmp_path), Node("toy_digest", {"name": "a"})
+    cache.ensure(node, CTX)
+    path = cache.path(node.ref) / MANIFEST
+    record = json.loads(path.read_text())
+    assert record["digest_version"] == "2" and verify(cache, node.ref).match
+    path.write_text(json.dumps(record | {"digest": "0" * 64}))  # the entry changed since it was made
+    assert not verify(cache, node.ref).match
+    older = {k: v for k, v in record.items() if k != "digest_version"} | {"digest": "0" * 64}
+    path.write_text(json.dumps(older))  # made by digest function 1: its digest means nothing now
+    found = verify(cache, node.ref)
+    assert found.match and found.recorded is None
+
+
+def test_a_closed_loop_result_s_digest_leaves_out_the_episodes_wall_times(tmp_path):
+    from selfd.stages.closed_loop import EPISODES, results_digest
+    (tmp_path / METRICS).write_text(json.dumps({"all": {"sr": 50.0}}))
+    digests = []
+    for seconds, outcome in ((1.5, "success"), (9.0, "success"), (1.5, "collision")):
+        (tmp_path / EPISODES).write_text(json.dumps([{"outcome": outcome, "policy_seconds": seconds,
+                                                      "sim_seconds": 2 * seconds}]))
+        digests.append(results_digest(tmp_path))
+    assert digests[0] == digests[1] != digests[2]
 
 
 def test_compute_once_then_hit_and_inputs_are_read(tmp_path):

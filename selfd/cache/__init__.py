@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from selfd.errors import SelfdError
-from selfd.stages import MANIFEST, Cache, stage_names
+from selfd.stages import MANIFEST, Cache, get_stage, stage_names
 from selfd.stages.cache import TMP, recorded_runtime
 from selfd.stages.registry import KEY_CHARS
 
@@ -108,4 +108,7 @@ def verify(cache: Cache, ref: str, **runtime) -> Verdict:
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix=f"selfd-verify-{stage}-") as out:
         digests = cache.recompute(entry, Path(out), ctx)
-    return Verdict(f"{stage}/{entry.name}", manifest.get("digest"), *digests, time.perf_counter() - start, changed)
+    # a digest made by an older digest function is not compared (as an entry from before digests)
+    same_digest = manifest.get("digest_version", "1") == get_stage(stage).digest_version
+    recorded_digest = manifest.get("digest") if same_digest else None
+    return Verdict(f"{stage}/{entry.name}", recorded_digest, *digests, time.perf_counter() - start, changed)

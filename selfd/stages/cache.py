@@ -74,6 +74,7 @@ def _write_manifest(folder: Path, node: Node, stage: Stage, ctx: StageContext, w
     _write_json(folder / MANIFEST, {
         "stage": node.stage, "key": node.key, "version": stage.version, "label": node.label,
         "config": node.config, "inputs": node.inputs, "digest": stage.digest(folder),
+        "digest_version": stage.digest_version,
         "runtime": _runtime(ctx), "wall_s": round(wall_s, 3), "peak_rss_mb": peak_mb,
         "host": socket.gethostname(), "cpu": cpu_model(), "pid": os.getpid(),
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds")})

@@ -17,6 +17,8 @@ failures.json listing those episodes).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 from pathlib import Path
 
 import numpy as np
@@ -27,11 +29,12 @@ from selfd.evaluate.closed_loop import ClosedLoopConfig, ExpertPolicy, planner_p
 from selfd.evaluate.controller import ControllerConfig, PIDGains
 from selfd.evaluate.suites import FAILURE_INDEX, FAILURE_STRIP, get_suite, run_suite
 from selfd.stages.files import METRICS, RECORDS, SCENES
-from selfd.stages.registry import StageContext, outputs_digest, stage
+from selfd.stages.registry import StageContext, stage
 from selfd.stages.train import load_planner
 from selfd.world.traffic import DriverProfile
 
 EPISODES = "episodes.json"
+WALL_TIMES = ("policy_seconds", "sim_seconds")  # an episode's wall time: not part of its result
 _GAINS = ("speed_pid", "steer_pid")
 
 
@@ -69,8 +72,17 @@ def _policy(config: dict, inputs: dict[str, Path], device: str) -> tuple:
     return planner_policy(model, device), tuple(model.cfg.image_size)
 
 
+def results_digest(folder: Path) -> str:
+    """The metrics and the episodes without their wall times (the records are only pictures of them)."""
+    rows = json.loads((Path(folder) / EPISODES).read_text())
+    episodes = [{k: v for k, v in row.items() if k not in WALL_TIMES} for row in rows]
+    text = json.dumps([json.loads((Path(folder) / METRICS).read_text()), episodes], sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 # 2: lockstep, records/, scenes; 3: steering kp 1.4; 4: failures by kind and situation, stopping, expert
-@stage("closed_loop", version="4", digest=outputs_digest(METRICS, EPISODES))
+# digest 2: the episodes' wall times left out (verify recomputes them otherwise)
+@stage("closed_loop", version="4", digest=results_digest, digest_version="2")
 def closed_loop_stage(config: dict, inputs: dict[str, Path], out: Path, ctx: StageContext) -> None:
     policy, size = _policy(config, inputs, ctx.device)
     suite = dataclasses.replace(get_suite(config["suite"]), n_routes=config["routes"])  # its first n routes

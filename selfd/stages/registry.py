@@ -54,16 +54,6 @@ def files_digest(folder: Path) -> str:
     return h.hexdigest()
 
 
-def outputs_digest(*names: str) -> DigestFn:
-    """The digest of only these files of an output dir (the others are records, e.g. videos)."""
-    def digest(folder: Path) -> str:
-        h = hashlib.sha256()
-        for name in names:
-            h.update(name.encode() + b"\0" + hashlib.sha256((Path(folder) / name).read_bytes()).digest())
-        return h.hexdigest()
-    return digest
-
-
 @dataclass(frozen=True)
 class Stage:
     name: str
@@ -72,6 +62,7 @@ class Stage:
     resumable: bool = False  # keep the temp dir of a died attempt (training resumes from last.pt)
     seed: str = "seed"  # dotted path of the config entry that seeds it (absent: 0)
     digest: DigestFn = files_digest  # content digest of an output dir: equal iff the same result
+    digest_version: str = "1"  # bump when `digest` changes: older manifests' digests are then not compared
 
     def seed_of(self, config: dict) -> int:
         value = config
@@ -93,15 +84,16 @@ STAGES: dict[str, Stage] = {}
 
 
 def stage(name: str, version: str, resumable: bool = False, seed: str = "seed",
-          digest: DigestFn = files_digest) -> Callable[[StageFn], StageFn]:
+          digest: DigestFn = files_digest, digest_version: str = "1") -> Callable[[StageFn], StageFn]:
     """Register `fn(config, inputs, out, ctx)` as stage `name`; inputs maps name -> output dir.
-    seed: where in the config its seed is; digest: what identifies its result (selfd-cache verify)."""
+    seed: where in the config its seed is; digest: what identifies its result (selfd-cache verify),
+    digest_version: which digest function a manifest's digest was made by."""
     def register(fn: StageFn) -> StageFn:
         listed = STAGE_VERSIONS.get(name, (fn.__module__, version))
         if listed != (fn.__module__, version):
             raise SelfdError(f"stage {name!r}: {fn.__module__} declares version {version}, "
                              f"selfd/stages/versions.py {listed[0]} version {listed[1]}: make them agree")
-        STAGES[name] = Stage(name, version, fn, resumable, seed, digest)
+        STAGES[name] = Stage(name, version, fn, resumable, seed, digest, digest_version)
         return fn
     return register
 
