@@ -59,21 +59,27 @@ def _frames(cache: Cache, node) -> int:
     return len(open_store(cache.path(node.ref)))
 
 
+WEB = ("render", "label", "pre-train")  # the steps that read the web video
+
+
+def _web(point: dict) -> tuple[float, float | None]:
+    """The web pipeline's wall seconds per hour and its highest peak MiB (None: not recorded)."""
+    peaks = [point[s][1] for s in WEB if point[s][1] is not None]
+    return sum(point[s][0] for s in WEB) / point["hours"], (max(peaks) if peaks else None)
+
+
 def table(points: list[dict]) -> str:
     steps = [*STEPS, "evaluate"]
-    low = points[0]
+    low_web, low_peak = _web(points[0])
     head = ("| hours | web frames | " + " | ".join(f"{s} s / MiB" for s in steps)
             + " | web pipeline s per hour | its peak MiB | per hour vs lowest | peak vs lowest |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for p in points:
-        web = sum(p[s][0] for s in ("render", "label", "pre-train"))
-        peak = max((p[s][1] for s in ("render", "label", "pre-train") if p[s][1] is not None), default=None)
-        low_web = sum(low[s][0] for s in ("render", "label", "pre-train")) / low["hours"]
-        low_peak = max((low[s][1] for s in ("render", "label", "pre-train") if low[s][1] is not None), default=None)
+        web, peak = _web(p)
         cells = " | ".join(f"{p[s][0]:.0f} / {'–' if p[s][1] is None else f'{p[s][1]:.0f}'}" for s in steps)
         ratio = f"{peak / low_peak:.2f}x" if peak and low_peak else "–"
-        lines.append(f"| {p['hours']:g} | {p['frames']} | {cells} | {web / p['hours']:.0f} | "
-                     f"{'–' if peak is None else f'{peak:.0f}'} | {web / p['hours'] / low_web:.2f}x | {ratio} |")
+        lines.append(f"| {p['hours']:g} | {p['frames']} | {cells} | {web:.0f} | "
+                     f"{'–' if peak is None else f'{peak:.0f}'} | {web / low_web:.2f}x | {ratio} |")
     return "\n".join(lines) + "\n"
 
 

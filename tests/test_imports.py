@@ -165,7 +165,8 @@ def test_an_alias_only_re_exports_the_ground_floor():
 # process, with what a finished table's rerun then reads of the store; none of it loads these.
 HEAVY = ("torch", "mlflow", "pandas", "matplotlib", "pyarrow")
 COMPOSE = ("import sys; from selfd.sweep.cells import expand; from selfd.sweep.run import all_finished; "
-           "cells = expand(['+table=all', 'profile=smoke']); keys = {n.key for c in cells for n in c.plan.nodes.values()}; "
+           "cells = expand(['+table=all', 'profile=smoke']); "
+           "keys = {n.key for c in cells for n in c.plan.nodes.values()}; "
            "all_finished(cells, 'sqlite:///' + sys.argv[1]); "
            "print(len(cells), len(keys), *sorted(m for m in %r if m in sys.modules))" % (HEAVY,))
 

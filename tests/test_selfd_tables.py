@@ -88,7 +88,8 @@ def test_tables_share_their_stages(smoke_sweeps):
     # (its ceilings' trainings too: a twin's oracle_target is its target's, trained on that train split)
     assert results["harsh"].counts.computed == 4 + 9 * 4
     iterations = results["iterations"].counts
-    assert iterations.computed == 3 + 2 * 3  # iteration 2: label, pre-train, fine-tune; 3 targets x 2 students (ceilings: Table 2's)
+    # iteration 2: label, pre-train, fine-tune; 3 targets x 2 students (the ceilings' stages are Table 2's)
+    assert iterations.computed == 3 + 2 * 3
     cache = Cache(root / "cache")
     assert count(cache, "computed", "label") == 5 + 1 + 2 + 1  # Table 2 (truth_web too), iteration 2, hours, Waymo as source
 

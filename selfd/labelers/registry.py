@@ -107,7 +107,8 @@ def labeler(name: str) -> Callable[[type[Labeler]], type[Labeler]]:
 
 def _known(name: str) -> None:
     if name not in BUILT_IN and name not in LABELERS:
-        raise SelfdError(f"unknown labeler {name!r}; expected one of {', '.join(dict.fromkeys([*BUILT_IN, *LABELERS]))}")
+        known = ", ".join(dict.fromkeys([*BUILT_IN, *LABELERS]))
+        raise SelfdError(f"unknown labeler {name!r}; expected one of {known}")
 
 
 def declared(name: str) -> Declared:

@@ -26,7 +26,6 @@ from selfd.stages.train import LABELS, load_planner
 from selfd.vo.frames import FrameEstimates
 
 
-
 def labels_digest(folder: Path) -> str:
     """The digest of a label entry's result: its pseudo-label table (metrics.json holds a rate)."""
     return PseudoLabels(Path(folder) / LABELS).manifest["digest"]
