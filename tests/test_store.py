@@ -227,7 +227,7 @@ def test_bad_samples_are_refused(tmp_path):
 
 def test_dataloader_two_workers_sees_every_index_once(tmp_path):
     store = write(tmp_path / "s", mixed_samples(22), shard_size=5)
-    store[3]  # the parent has its memmaps open when the workers fork
+    store[3]  # the parent has its shards open when the workers fork
     loader = DataLoader(SampleDataset(store), batch_size=4, num_workers=2, shuffle=True,
                         generator=torch.Generator().manual_seed(0))
     seen = []
@@ -245,7 +245,19 @@ def test_dataloader_two_workers_sees_every_index_once(tmp_path):
         SampleDataset(store, indices=[22])
 
 
-def test_store_pickles_without_its_memmaps(tmp_path):
+def test_frames_are_read_not_mapped(tmp_path):
+    """A stage's resident memory must not count the frames it visited (docs/ARCHITECTURE.md "Stores")."""
+    store = write(tmp_path / "s", mixed_samples(10))
+    store.images(range(10)), [store.image(i) for i in range(10)]
+    maps = Path("/proc/self/maps")
+    if maps.exists():
+        assert ".u8" not in maps.read_text()
+    os.truncate(tmp_path / "s" / store.manifest["shards"][-1]["file"], 10)  # damaged after it opened
+    with pytest.raises(SelfdError, match=r"frames-0000\d\.u8: truncated"):
+        store.images(range(10))
+
+
+def test_store_pickles_without_its_open_files(tmp_path):
     store = write(tmp_path / "s", mixed_samples(4))
     size = len(pickle.dumps(store))
     store.image(0)

@@ -1,5 +1,8 @@
 """Reading a store: a complete store opens cheaply (its manifest, index and file sizes are
-checked, no frame is read); frames are memory-mapped lazily, once per process.
+checked, no frame is read); frames are read on demand with pread from shards opened once per
+process. Not memory-mapped: a mapped page a stage touched counts in its resident memory, so a
+pre-training that visits every web frame would look as if it held the whole web set
+(docs/ARCHITECTURE.md "The store").
 """
 from __future__ import annotations
 
@@ -90,7 +93,7 @@ def _read_index(path: Path, m: dict) -> pd.DataFrame:
 
 
 class Store:
-    """A complete prepared store, opened cheaply; frames are memory-mapped lazily per process."""
+    """A complete prepared store, opened cheaply; frames are read on demand, shards opened per process."""
 
     def __init__(self, path):
         self.path = Path(path)
@@ -120,7 +123,7 @@ class Store:
         layout = ("shard", "offset", "length", "agents_offset", "agents_count")
         self._shard, self._offset, self._length, self._agents_offset, self._agents_count = (
             ix[c].to_numpy(np.int64) for c in layout)
-        self._maps: dict = {}
+        self._maps: dict = {}  # agents.npy's memmap (small), and each shard's open file
         self._pid = None
 
     def __len__(self) -> int:
@@ -130,20 +133,17 @@ class Store:
         return f"Store({str(self.path)!r}, {len(self)} samples, {self.encoding}, {self.digest[:12]})"
 
     def __getstate__(self) -> dict:
-        return {**self.__dict__, "_maps": {}, "_pid": None}  # memmaps never cross processes
+        return {**self.__dict__, "_maps": {}, "_pid": None}  # open files never cross processes
 
-    def _mapped(self, key):
-        """The memmap of a shard (int) or of the agents (None), opened once per process."""
+    def _opened(self, key):
+        """A shard's open file (int) or the agents' memmap (None), opened once per process."""
         if self._pid != os.getpid():
             self._maps, self._pid = {}, os.getpid()
         if key not in self._maps:
             if key is None:
                 self._maps[key] = np.load(self.path / AGENTS, mmap_mode="r")
-            else:
-                shard = self.manifest["shards"][key]
-                shape = ((shard["count"], self.height, self.width, 3) if self.encoding == "raw"
-                         else (shard["bytes"],))
-                self._maps[key] = np.memmap(self.path / shard["file"], np.uint8, "r", shape=shape)
+            else:  # unbuffered: pread goes straight to the page cache, nothing kept here
+                self._maps[key] = open(self.path / self.manifest["shards"][key]["file"], "rb", buffering=0)
         return self._maps[key]
 
     def _position(self, i) -> int:
@@ -152,18 +152,21 @@ class Store:
             raise IndexError(f"{self.path}: sample {i} out of range ({self._n} samples)")
         return i % self._n
 
-    def _frame(self, i: int) -> np.ndarray:
-        """The stored bytes of frame i: an H x W x 3 view (raw) or the JPEG bytes."""
-        mm = self._mapped(int(self._shard[i]))
-        if self.encoding == "raw":
-            return mm[self._offset[i] // self._frame_bytes]
-        return mm[self._offset[i]:self._offset[i] + self._length[i]]
+    def _frame(self, i: int, out: np.ndarray | None = None) -> np.ndarray:
+        """The stored bytes of frame i, read into out (or a new array): H x W x 3 (raw) or the JPEG bytes."""
+        if out is None:
+            shape = (self.height, self.width, 3) if self.encoding == "raw" else (int(self._length[i]),)
+            out = np.empty(shape, np.uint8)
+        f = self._opened(int(self._shard[i]))
+        if os.preadv(f.fileno(), [out], int(self._offset[i])) != out.nbytes:
+            raise SelfdError(f"{f.name}: truncated (sample {i} reads past the end)")
+        return out
 
     def image(self, i) -> np.ndarray:
         """Frame i as uint8 H x W x 3 RGB (a private copy)."""
         i = self._position(i)
         if self.encoding == "raw":
-            return np.array(self._frame(i))
+            return self._frame(i)
         bgr = cv2.imdecode(self._frame(i), cv2.IMREAD_COLOR)
         if bgr is None or bgr.shape != (self.height, self.width, 3):
             file = self.path / self.manifest["shards"][self._shard[i]]["file"]
@@ -171,15 +174,13 @@ class Store:
         return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
     def images(self, indices) -> np.ndarray:
-        """Frames as n x H x W x 3; raw stores gather each shard with one fancy index."""
+        """Frames as n x H x W x 3; a raw store's frames are read straight into the batch."""
         idx = np.array([self._position(i) for i in indices], np.int64)
         if self.encoding != "raw":
             return np.stack([self.image(i) for i in idx]) if len(idx) else self._no_images()
         out = self._no_images(len(idx))
-        shards, rows = self._shard[idx], self._offset[idx] // self._frame_bytes
-        for s in np.unique(shards):
-            sel = shards == s
-            out[sel] = self._mapped(int(s))[rows[sel]]
+        for row, i in zip(out, idx):
+            self._frame(int(i), row)
         return out
 
     def _no_images(self, n: int = 0) -> np.ndarray:
@@ -193,7 +194,7 @@ class Store:
             return None
         if count == 0:
             return np.zeros((self.horizon, 0, NF), np.float32)
-        return np.ascontiguousarray(self._mapped(None)[start:start + count].transpose(1, 0, 2))
+        return np.ascontiguousarray(self._opened(None)[start:start + count].transpose(1, 0, 2))
 
     def __getitem__(self, i) -> Sample:
         i = self._position(i)
@@ -207,7 +208,7 @@ class Store:
         h = ContentHash(self.encoding, self.width, self.height, self.horizon)
         for i in range(len(self)):
             h.add_frame(self._frame(i))
-        agents = self._mapped(None) if self.manifest["agents"] else np.zeros((0, self.horizon, NF))
+        agents = self._opened(None) if self.manifest["agents"] else np.zeros((0, self.horizon, NF))
         if h.finish(self.index, agents) != self.digest:
             raise SelfdError(f"{self.path}: content does not match the manifest's digest")
 
