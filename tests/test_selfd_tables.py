@@ -79,7 +79,7 @@ def test_every_table_fills_every_column(smoke_sweeps):
                 if subset == "all":  # smoke val splits are too small to hold every condition
                     assert run.data.metrics[f"{target}/{subset}/{metric}"] >= 0, (table, run.info.run_name)
     hours = sorted(float(r.data.tags["hours"]) for r in runs(root, "hours")[1])
-    assert hours == [0.5, 1.0, 1.5]
+    assert hours == [0.5, 1.0, 1.5, 2.0, 2.5]  # the profile's three, then the table's two more
 
 
 def test_tables_share_their_stages(smoke_sweeps):
@@ -91,7 +91,7 @@ def test_tables_share_their_stages(smoke_sweeps):
     # iteration 2: label, pre-train, fine-tune; 3 targets x 2 students (the ceilings' stages are Table 2's)
     assert iterations.computed == 3 + 2 * 3
     cache = Cache(root / "cache")
-    assert count(cache, "computed", "label") == 5 + 1 + 2 + 1  # Table 2 (truth_web too), iteration 2, hours, Waymo as source
+    assert count(cache, "computed", "label") == 5 + 1 + 4 + 1  # Table 2 (truth_web too), iteration 2, hours, Waymo as source
 
 
 def test_label_stage_records_what_it_kept_and_draws_the_what_if_figure(smoke_sweeps):
@@ -148,11 +148,11 @@ def test_hours_cost_reads_each_hours_point_from_the_cache(smoke_sweeps):
     from benchmarks.hours_cost import STEPS, hours_costs, table
     _, root = smoke_sweeps
     points = hours_costs([*SMOKE, f"cache_dir={root / 'cache'}"])
-    assert [p["hours"] for p in points] == [0.5, 1.0, 1.5]
+    assert [p["hours"] for p in points] == [0.5, 1.0, 1.5, 2.0, 2.5]
     assert [p["frames"] for p in points] == sorted({p["frames"] for p in points})  # more hours, more web frames
     for p in points:
         for step in [*STEPS, "evaluate"]:
             wall, peak = p[step]
             assert wall > 0 and peak > 100  # MiB of a process that has loaded torch
     rows = table(points).splitlines()
-    assert len(rows) == 2 + 3 and rows[2].endswith("| 1.00x | 1.00x |")
+    assert len(rows) == 2 + 5 and rows[2].endswith("| 1.00x | 1.00x |")
