@@ -76,3 +76,27 @@ def test_headroom_names_each_ceiling_below_the_baseline():
     data = _data(_runs({"bev_planner": {}, "oracle_target": {s: -0.4 for s in STRATA}}))
     assert headroom_line("pseudo_labeling", data).startswith("headroom to oracle_target (ADE): nS-Singapore -3")
     assert headroom_line("pseudo_labeling", _data(_runs({"bev_planner": {}}))) == ""
+
+
+def test_a_per_source_table_gets_each_sources_strata_and_ceilings():
+    """Tables 4/8: each labelled source's rows against its own baseline; the ceilings every
+    source's, but not on the source's own val split (there the ceiling is its baseline)."""
+    from selfd.report.ceilings import ceilings_section, headroom_line
+    from selfd.report.claims import source_groups
+    every = lambda d: {s: d for s in STRATA}  # noqa: E731
+    data = _data(_runs({"argoverse/bev_planner": {}, "argoverse/finetuned": every(-0.1),
+                        "waymo/bev_planner": every(0.2), "waymo/finetuned": every(0.1),
+                        "nuscenes_singapore/bev_planner": {}, "oracle_target": every(-0.4)}))
+    assert source_groups("pseudo_labeling", "g", data) == [("g", data)]
+    groups = dict(source_groups("initial_dataset", "g", data))
+    assert list(groups) == ["g · source Argoverse", "g · source nS-Singapore", "g · source Waymo"]
+    argoverse, own, waymo = groups.values()
+    assert set(argoverse.stats["row"]) == {"bev_planner", "finetuned", "oracle_target"}
+    share = lambda part: next(line for line in ceilings_section("initial_dataset", "g", part).splitlines()  # noqa: E731
+                              if line.startswith("| finetuned"))
+    assert "+25 % [" in share(argoverse) and "+17 % [" in share(waymo)  # 0.1 of 0.4 m, 0.1 of 0.6 m
+    assert "oracle_target" not in set(own.stats["row"]) and ceilings_section("initial_dataset", "g", own) == ""
+    assert "finetuned's ADE against bev_planner's per stratum" in strata_section("initial_dataset", "g", waymo)
+    line = headroom_line("initial_dataset", data)
+    assert line.startswith("source Argoverse: headroom to oracle_target (ADE): nS-Singapore -3")
+    assert "source Waymo: headroom" in line and "source nS-Singapore" not in line

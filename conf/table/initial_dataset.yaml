@@ -17,6 +17,7 @@ rows:
   waymo/bev_planner: [source=waymo, table.cell=supervised]
   waymo/pretrained: [source=waymo, selfd.evaluate=pretrained]
   waymo/finetuned: [source=waymo, selfd.evaluate=finetuned]
+  oracle_target: [table.cell=oracle_target]  # ceiling: the planner trained on each target's own labelled train split (Table 2's), every source's
 columns:
   - {target: nuscenes_boston, subset: all}
   - {target: nuscenes_singapore, subset: all}

@@ -20,7 +20,8 @@ import pandas as pd
 
 from selfd.core.io import atomic_write
 from selfd.report.aggregate import resolve_variants
-from selfd.report.claims import NOT_RUN, Claim, Verdict, judge, registered_claims, resolution, table_groups
+from selfd.report.claims import (NOT_RUN, Claim, Verdict, judge, registered_claims, resolution, source_groups,
+                                 table_groups)
 from selfd.report.bars import plot_bars
 from selfd.report.ceilings import ceilings_section, headroom_line
 from selfd.report.failures import failures_section
@@ -29,6 +30,7 @@ from selfd.report.curves import paper_hours, plot_hours_curve
 from selfd.report.episodes import closed_loop_records
 from selfd.report.paper import load_paper
 from selfd.report.power import power_section, world_power_section
+from selfd.report.slopes import slopes_section
 from selfd.report.strata import strata_section
 from selfd.report.table_conf import TABLE_DIR, TableSpec, load_specs
 from selfd.report.tables import TableReport, table_report
@@ -231,12 +233,16 @@ def build_report(uri: str, out: str | Path, table_dir: str | Path = TABLE_DIR,
         written += [figure] if drawn else []
         figures |= {figure.name} if figure else set()
         report = reports[spec.name] = table_report(spec, paper, runs=runs, figure=figure and figure.name)
-        report.markdown += "".join("\n" + text for group, data in table_groups(report, pooled=False)
+        report.markdown += "".join("\n" + text for whole, full in table_groups(report, pooled=False)
+                                   for group, data in source_groups(spec.name, whole, full)
                                    for section in (ceilings_section, strata_section, power_section,
                                                    failures_section)
                                    if (text := section(spec.name, group, data)))
         report.markdown += "".join("\n" + text for group, data in table_groups(report)
                                    if data.worlds and (text := world_power_section(spec.name, group, data)))
+        if spec.figure and spec.figure.kind == "hours_curve":  # Fig. 7: the per-decade fit
+            report.markdown += "".join("\n" + text for group, data in table_groups(report)
+                                       if (text := slopes_section(group, data, paper_hours(spec, paper))))
         if spec.episodes:  # the recorded closed-loop episodes, linked (Table 5)
             report.markdown += "\n" + closed_loop_records(uri, runs, db_ids, out, folder=spec.name)
         written.append(write_text(out / f"{spec.name}.md", report.markdown))

@@ -15,7 +15,8 @@ import math
 
 import pandas as pd
 
-from selfd.report.claims import BLIND, POINT_METRICS, TABLE_CLAIMS, TARGETS, own_targets, table_baseline
+from selfd.report.claims import (BLIND, POINT_METRICS, TABLE_CLAIMS, TARGETS, own_targets, source_groups,
+                                 table_baseline)
 from selfd.report.intervals import gap_closed
 from selfd.report.layouts import DATASET_LABELS, GREY_PREFIX, METRIC_LABELS, better_sign
 from selfd.report.paired import TableData, aligned_cells, name, stat
@@ -81,13 +82,15 @@ def _headroom(data: TableData, base, ceiling, target: str, metric: str = "ade", 
 
 def headroom_line(table: str, data: TableData) -> str:
     """"headroom to oracle_target: nS-Singapore −12 %, ...": how far below the baseline each
-    ceiling lies on the table's targets ("" without one)."""
+    ceiling lies on the table's targets ("" without one); a per-source table's per source."""
     base, (metric, subset) = table_baseline(table), _metric(table)
-    rows = set(data.stats["row"])
     parts = []
-    for ceiling in (c for c in CEILINGS if c in rows and base in rows):
-        targets = [t for t in own_targets(data, (base, ceiling), subset, metric) if t in TARGETS or metric != "ade"]
-        cells = ", ".join(f"{DATASET_LABELS.get(t, t)} {_headroom(data, base, ceiling, t, metric, subset, True)}"
-                          for t in targets)
-        parts += [f"headroom to {ceiling} ({METRIC_LABELS.get(metric, metric)}): {cells}"] if cells else []
+    for group, part in source_groups(table, "", data):
+        rows, where = set(part.stats["row"]), group.split(" · ")[-1]
+        for ceiling in (c for c in CEILINGS if c in rows and base in rows):
+            targets = [t for t in own_targets(part, (base, ceiling), subset, metric) if t in TARGETS or metric != "ade"]
+            cells = ", ".join(f"{DATASET_LABELS.get(t, t)} {_headroom(part, base, ceiling, t, metric, subset, True)}"
+                              for t in targets)
+            label = f"headroom to {ceiling} ({METRIC_LABELS.get(metric, metric)})"
+            parts += [(f"{where}: " if where else "") + f"{label}: {cells}"] if cells else []
     return "; ".join(parts)

@@ -23,8 +23,8 @@ from typing import Callable
 
 from selfd.report.aggregate import WORLD_SEP, family
 from selfd.report.intervals import decide, gain
-from selfd.report.layouts import GREY_PREFIX, METRIC_LABELS, better_sign, column_label
-from selfd.report.paired import TableData, compare, describe, name, pooled_data, stat, table_data
+from selfd.report.layouts import DATASET_LABELS, GREY_PREFIX, METRIC_LABELS, better_sign, column_label
+from selfd.report.paired import TableData, compare, describe, name, pooled_data, prefixed_rows, stat, table_data
 
 HOLDS, FAILS, UNRESOLVED, NOT_RUN = "holds", "does not hold", "unresolved", "not run yet"
 STATUS = {1: HOLDS, -1: FAILS, 0: UNRESOLVED}
@@ -35,6 +35,7 @@ NO_GAIN_MARGIN = 0.05   # ours (the paper gives none): a relative gain below 5 %
 RELIT = ("day", "night")  # a target's relit twins, <target>_<light> (conf/data/synthetic.yaml)
 POINT_METRICS = ("sr", "rc")  # percentages already: their effects read in points, not relative
 SR_MARGIN = 5.0   # ours (the paper gives none): SR points a row may lose and still be "at least as good"
+PAPER_HOURS = (10.0, 100.0)  # Fig. 7's x range (paper_tables.yaml hours_scaling; a test checks they agree)
 
 
 @dataclass(frozen=True)
@@ -81,20 +82,22 @@ class TableClaims:
     unit: str = "m"
     headline: tuple[str, str] | None = None   # (row, baseline) the strata section compares per stratum
     sized_for: float | None = None   # the difference (in unit) the table is sized to resolve: its power section
+    per_source: bool = False   # rows are <source>/<variant>: each source's against its own baseline
 
 
 TABLE_CLAIMS: dict[str, TableClaims] = {}   # table -> its claims, in registration order
 
 
 def claims(table: str, baseline: str | Callable | None = None, subset: str = "all", metric: str = "ade",
-           unit: str = "m", headline: tuple[str, str] | None = None, sized_for: float | None = None):
+           unit: str = "m", headline: tuple[str, str] | None = None, sized_for: float | None = None,
+           per_source: bool = False):
     """Register a table's claims: decorates fn(claim) -> [Claim, ...], where claim(text, check,
     gate=False) makes a Claim of `table`. A table registers once."""
     def register(fn):
         if table in TABLE_CLAIMS:
             raise ValueError(f"claims of table {table!r} registered twice")
         TABLE_CLAIMS[table] = TableClaims(table, tuple(fn(partial(Claim, table))), baseline, subset, metric, unit,
-                                         headline, sized_for)
+                                         headline, sized_for, per_source)
         return fn
     return register
 
@@ -259,12 +262,13 @@ def night_harder(row: str, targets: tuple[str, ...], metric: str = "ade") -> Cal
     return check
 
 
-def more_hours_help(metric: str = "ade") -> Callable[[TableData], Verdict]:
-    """The most hours of web video beat the fewest on every target (rows are hours)."""
+def more_hours_help(metric: str = "ade", low: float = 0.0) -> Callable[[TableData], Verdict]:
+    """The most hours of web video beat the fewest of at least `low` hours on every target (rows
+    are hours)."""
     def check(data):
-        hours = sorted(set(data.stats["row"]))
+        hours = sorted(h for h in set(data.stats["row"]) if h >= low)
         if len(hours) < 2:
-            return _missing(["two or more hours values"], "runs")
+            return _missing([f"two or more hours values{f' from {low:g} h' if low else ''}"], "runs")
         return better_on_every_target(hours[-1], hours[0], (metric,))(data)
     return check
 
@@ -315,6 +319,16 @@ def table_groups(report, pooled: bool = True) -> list[tuple[str, TableData]]:
             worlds.setdefault(p, []).append((d.split()[-1], data))
     return groups + [(f"{p}, synthetic {POOLED}", pooled_data([data for _, data in found]))
                      for p, found in worlds.items() if len(found) > 1]
+
+
+def source_groups(table: str, group: str, data: TableData) -> list[tuple[str, TableData]]:
+    """(group, data) as the strata and ceilings sections read it: a per_source table (Tables 4/8)
+    once per labelled source, its variants named without the source, the ceilings kept."""
+    entry = TABLE_CLAIMS.get(table)
+    if entry is None or not entry.per_source:
+        return [(group, data)]
+    sources = sorted({str(r).split("/")[0] for r in data.stats["row"] if "/" in str(r)})
+    return [(f"{group} · source {DATASET_LABELS.get(s, s)}", prefixed_rows(data, s)) for s in sources]
 
 
 def replicates(results: list[tuple[str, Verdict]]) -> str:
@@ -470,7 +484,7 @@ def _iterations(claim) -> list[Claim]:
     ]
 
 
-@claims("initial_dataset")
+@claims("initial_dataset", baseline="bev_planner", headline=("finetuned", "bev_planner"), per_source=True)
 def _initial_dataset(claim) -> list[Claim]:
     return [
         # Sec. 4.4, Impact of Initial Training Data (Table 4: Argoverse or Waymo instead of nS-Boston,
@@ -487,8 +501,12 @@ def _hours(claim) -> list[Claim]:
     return [
         # Sec. 4.5 (Fig. 7, a plot without printed numbers): the results "suggest further gains can
         # be made with larger and more diverse pre-training datasets from the web".
+        # Judged, as the paper's figure reads, from its lowest hours (10 h) up; over all the hours
+        # run (from 1 h: ours) as a control.
+        claim(f"More pseudo-labeled web video lowers the {ADE} over the paper's range: the highest hours run "
+              f"beat {PAPER_HOURS[0]:g} h on every target", more_hours_help(low=PAPER_HOURS[0])),
         claim(f"More pseudo-labeled web video lowers the {ADE}: the most hours beat the fewest on every target",
-              more_hours_help()),
+              more_hours_help(), control=True),
     ]
 
 

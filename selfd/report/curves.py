@@ -43,10 +43,20 @@ def hours_axis(ax, hours: list[float], paper: tuple[float, float]) -> None:
     ax.set_xlabel("hours of pseudo-labeled web video (log scale)")
 
 
+def _fit_line(ax, hours: np.ndarray, means: np.ndarray, colour: str) -> None:
+    """The log-linear fit of one line (the mean over seeds on log10 hours: the slope the report's
+    fit section gives), wide and faint behind the points."""
+    if len(hours) < 2:
+        return
+    slope, level = np.polyfit(np.log10(hours), means, 1)
+    x = np.array([hours.min(), hours.max()])
+    ax.plot(x, level + slope * np.log10(x), color=colour, lw=4, alpha=0.25, solid_capstyle="round", zorder=1)
+
+
 def hours_figure(runs: pd.DataFrame, metrics=("ade", "fde"), subset: str = "all",
                  paper: tuple[float, float] | None = None):
-    """The figure: one panel per metric, one line per target, error bars the std over seeds;
-    one legend, below the panels (never over the data)."""
+    """The figure: one panel per metric, one line per target, error bars the std over seeds, each
+    line's log-linear fit behind it; one legend, below the panels (never over the data)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -65,9 +75,11 @@ def hours_figure(runs: pd.DataFrame, metrics=("ade", "fde"), subset: str = "all"
             curve = curve.sort_values("row")
             x = curve["row"].to_numpy(float) * 10 ** (_DODGE * (i - (len(lines) - 1) / 2))
             g = groups.index((profile, data))  # a target's colour; a group's (world's) marker and line
+            colour = f"C{targets.index(target)}"
             ax.errorbar(x, curve["mean"], yerr=curve["std"].fillna(0.0), marker=_MARKERS[g % len(_MARKERS)],
-                        ls=_LINES[g % len(_LINES)], color=f"C{targets.index(target)}", ms=4, capsize=3,
+                        ls=_LINES[g % len(_LINES)], color=colour, ms=4, capsize=3,
                         label=f"{DATASET_LABELS.get(target, target)} ({profile}, {data})")
+            _fit_line(ax, curve["row"].to_numpy(float), curve["mean"].to_numpy(float), colour)
         hours_axis(ax, hours, paper or paper_hours())
         ax.set_ylabel(f"{METRIC_LABELS.get(metric, metric)} (m)")
         ax.grid(alpha=0.3, which="major")

@@ -42,6 +42,22 @@ def pooled_data(worlds: list[TableData]) -> TableData:
     return TableData(agg, long, {}, tuple(worlds))
 
 
+def prefixed_rows(data: TableData, prefix: str) -> TableData:
+    """The rows `<prefix>/<variant>` as `<variant>`, with the rows of no prefix (Tables 4/8: one
+    table per labelled source, its ceilings every source's, but on the source's own val split,
+    where the in-domain ceiling is the source's baseline itself); scenes are by run, kept whole."""
+    def rows(df):
+        if df is None:
+            return None
+        row = df["row"].astype(str)
+        shared = ~row.str.contains("/") & (df["target"] != prefix)
+        kept = df[row.str.startswith(f"{prefix}/") | shared].copy()
+        kept["row"] = kept["row"].astype(str).str.removeprefix(f"{prefix}/")
+        return kept.reset_index(drop=True)
+    return TableData(rows(data.stats), rows(data.long), data.scenes,
+                     tuple(prefixed_rows(w, prefix) for w in data.worlds))
+
+
 def table_data(spec: TableSpec, stats: pd.DataFrame, runs: pd.DataFrame) -> TableData:
     scenes = runs["scenes"] if "scenes" in runs else [None] * len(runs)
     return TableData(stats, runs_to_long(runs, spec),

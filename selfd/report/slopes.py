@@ -1,0 +1,88 @@
+"""Fig. 7's log-linear fit: the error's change per decade of hours of web video (10x the video),
+per target, with its 95 % interval (issue 28; docs/ARCHITECTURE.md "Fig. 7's fit").
+
+Per seed, the least-squares slope of the metric on log10(hours) over the hours that seed ran in
+a range; the slope shown is the mean over seeds, its interval Student's t over seeds (each seed's
+hours points share its teacher and evaluation scenes, so the seed is the unit). Pooled over world
+draws: each world's mean slope, t over worlds. Two ranges: the paper's (its figure's 10-100 h) and
+every hours value run.
+"""
+from __future__ import annotations
+
+import math
+import statistics
+
+import numpy as np
+import pandas as pd
+
+from selfd.report.intervals import t975
+from selfd.report.layouts import DATASET_LABELS, METRIC_LABELS
+
+
+def seed_slopes(long: pd.DataFrame, target: str, metric: str = "ade", subset: str = "all",
+                low: float = 0.0, high: float = math.inf) -> list[float]:
+    """Each seed's slope (metric per decade of hours) over its hours in [low, high] (two or more)."""
+    df = long[(long["target"] == target) & (long["metric"] == metric) & (long["subset"] == subset)]
+    hours = df["row"].astype(float)
+    df = df[(hours >= low) & (hours <= high)]
+    slopes = []
+    for _, runs in df.groupby("seed"):
+        points = runs.groupby(runs["row"].astype(float))["value"].mean()
+        if len(points) >= 2:
+            slopes.append(float(np.polyfit(np.log10(points.index.to_numpy()), points.to_numpy(), 1)[0]))
+    return slopes
+
+
+def mean_interval(values: list[float]) -> tuple[float, float, float]:
+    """(mean, lo, hi): the mean and its 95 % t interval (NaN bounds with one value)."""
+    mean = statistics.mean(values)
+    if len(values) < 2:
+        return mean, math.nan, math.nan
+    half = t975(len(values) - 1) * statistics.stdev(values) / math.sqrt(len(values))
+    return mean, mean - half, mean + half
+
+
+def decade_slope(data, target: str, metric: str = "ade", subset: str = "all", low: float = 0.0,
+                 high: float = math.inf) -> tuple[tuple[float, float, float], int, str] | None:
+    """((slope, lo, hi), n, unit) of one target: over seeds, or over worlds for pooled data."""
+    if data.worlds:
+        per_world = [statistics.mean(s) for w in data.worlds
+                     if w.long is not None and (s := seed_slopes(w.long, target, metric, subset, low, high))]
+        return (mean_interval(per_world), len(per_world), "worlds") if per_world else None
+    if data.long is None:
+        return None
+    slopes = seed_slopes(data.long, target, metric, subset, low, high)
+    return (mean_interval(slopes), len(slopes), "seeds") if slopes else None
+
+
+def _cell(fit, level: float | None) -> str:
+    if fit is None:
+        return "–"
+    (slope, lo, hi), n, unit = fit
+    bounds = "" if math.isnan(lo) else f" [{lo:+.3f}, {hi:+.3f}]"
+    share = f" ({100 * slope / level:+.1f} %)" if level else ""
+    return f"{slope:+.3f}{bounds}{share}, {n} {unit}"
+
+
+def slopes_section(group: str, data, paper: tuple[float, float], metric: str = "ade") -> str:
+    """Markdown of one group's per-decade slopes, or "" where its rows are not hours."""
+    rows = set(data.stats["row"])
+    if not rows or not all(isinstance(r, float) for r in rows):
+        return ""
+    low, high = paper
+    stats = data.stats[(data.stats["metric"] == metric) & (data.stats["subset"] == "all")]
+    body = []
+    for target in sorted(set(stats["target"])):
+        first = stats[(stats["target"] == target) & (stats["row"] == min(rows))]["mean"]
+        level = float(first.iloc[0]) if len(first) else None
+        body.append([DATASET_LABELS.get(target, target), _cell(decade_slope(data, target, metric), level),
+                     _cell(decade_slope(data, target, metric, low=low, high=high), level)])
+    run = sorted(rows)
+    head = ["target", f"all hours run ({run[0]:g}-{run[-1]:g} h)", f"the paper's range ({low:g}-{high:g} h)"]
+    label = METRIC_LABELS.get(metric, metric)
+    return "\n".join([f"### Log-linear fit ({group})", "",
+                      f"{label} change per decade of hours (10× the web video, m; in brackets its 95 % interval; "
+                      f"in parentheses relative to the {run[0]:g} h mean): the least-squares slope of {label} on "
+                      "log10(hours) per seed, mean over seeds with a t interval (pooled: each world's mean, t over "
+                      "worlds). Negative: more video, lower error.", "",
+                      pd.DataFrame(body, columns=head).to_markdown(index=False, disable_numparse=True), ""])

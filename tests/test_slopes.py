@@ -1,0 +1,75 @@
+"""Fig. 7's per-decade fit (selfd/report/slopes.py) and its claim over the paper's hours range."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from test_claims import _data, _runs, _scene_effect
+
+from selfd.report.claims import FAILS, HOLDS, NOT_RUN, PAPER_HOURS, more_hours_help
+from selfd.report.curves import paper_hours
+from selfd.report.layouts import BY_NAME
+from selfd.report.paired import pooled_data
+from selfd.report.slopes import decade_slope, seed_slopes, slopes_section
+
+HOURS = (1.0, 3.0, 10.0, 30.0, 100.0)
+
+
+def _hours_data(slope: float, seeds=(0, 1, 2, 3), flat_below: float = 0.0, world: int = 0):
+    """Runs of every hours value whose ADE falls by `slope` per decade (flat below `flat_below`
+    hours), each seed offset by its own noise, on the same scenes."""
+    rng, scenes = np.random.default_rng(world), _scene_effect(world)
+    cells = {}
+    for seed in seeds:
+        offset = 0.02 * rng.standard_normal()
+        for h in HOURS:
+            drop = slope * math.log10(max(h, flat_below) if flat_below else h)
+            cells[(str(h), seed)] = {"waymo": scenes + offset + drop + 0.002 * rng.standard_normal(len(scenes))}
+    runs = _runs(cells)
+    runs["tags.hours"] = runs["tags.row"]
+    return _data(runs, BY_NAME["hours"])
+
+
+def test_the_slope_per_decade_is_recovered_with_an_interval():
+    data = _hours_data(-0.05)
+    slopes = seed_slopes(data.long, "waymo")
+    assert len(slopes) == 4 and all(s == pytest.approx(-0.05, abs=0.005) for s in slopes)
+    (slope, lo, hi), n, unit = decade_slope(data, "waymo")
+    assert (n, unit) == (4, "seeds") and lo < slope < hi and lo < -0.05 < hi and hi < 0
+    assert decade_slope(data, "argoverse") is None  # a target without runs
+
+
+def test_the_paper_range_reads_only_its_hours():
+    data = _hours_data(-0.06, flat_below=10.0)  # no gain below 10 h, then -0.06 per decade
+    (whole, _, _), _, _ = decade_slope(data, "waymo")
+    (paper, _, _), _, _ = decade_slope(data, "waymo", low=10.0, high=100.0)
+    assert paper == pytest.approx(-0.06, abs=0.005) and -0.06 < whole < -0.02
+    text = slopes_section("smoke, synthetic", data, (10.0, 100.0))
+    assert "### Log-linear fit (smoke, synthetic)" in text and "the paper's range (10-100 h)" in text
+    row = next(line for line in text.splitlines() if line.startswith("| Waymo"))
+    assert "-0.060 [" in row and "4 seeds" in row
+
+
+def test_pooled_slopes_are_over_worlds():
+    pooled = pooled_data([_hours_data(-0.05, world=w) for w in range(3)])
+    (slope, lo, hi), n, unit = decade_slope(pooled, "waymo")
+    assert (n, unit) == (3, "worlds") and lo < -0.05 < hi
+
+
+def test_no_fit_for_rows_that_are_not_hours():
+    data = _data(_runs({("bev_planner", 0): {"waymo": _scene_effect()}}))
+    assert slopes_section("g", data, (10.0, 100.0)) == ""
+
+
+def test_the_hours_claim_reads_the_papers_range():
+    assert PAPER_HOURS == paper_hours()
+    falls_above_10 = _hours_data(-0.06, flat_below=10.0)
+    assert more_hours_help(low=10.0)(falls_above_10).status == HOLDS
+    rises_above_10 = _hours_data(+0.06, flat_below=10.0)
+    assert more_hours_help(low=10.0)(rises_above_10).status == FAILS
+    below = _data(pd.concat([_runs({(str(h), s): {"waymo": _scene_effect()} for h in ("1.0", "3.0") for s in (0, 1)})])
+                  .assign(**{"tags.hours": lambda d: d["tags.row"]}), BY_NAME["hours"])
+    assert more_hours_help(low=10.0)(below).status == NOT_RUN
+    assert more_hours_help()(below).status != NOT_RUN
