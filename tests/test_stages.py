@@ -82,7 +82,9 @@ def test_every_listed_stage_registers_with_its_listed_module_and_version(monkeyp
     for name, (module, version) in STAGE_VERSIONS.items():
         found = registry.get_stage(name)  # imports the module on first use
         assert (found.fn.__module__, found.version) == (module, version) and found.name == name
-        assert Node(name, {}).key == Node(name, {}).key  # the key reads the table, not the module
+    key = Node("train", {}).key  # the key reads the listed version, not the module's
+    monkeypatch.setitem(registry.STAGE_VERSIONS, "train", (STAGE_VERSIONS["train"][0], "listed-elsewhere"))
+    assert Node("train", {}).key != key
     monkeypatch.setitem(registry.STAGE_VERSIONS, "toy", ("tests.test_stages", "1"))
     with pytest.raises(SelfdError, match="'toy'.*version 2.*version 1: make them agree"):
         stage("toy", version="2")(toy_stage)  # a bump beside the code but not in versions.py
