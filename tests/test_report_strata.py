@@ -41,7 +41,7 @@ def test_the_section_counts_compares_and_resolves_per_stratum():
     assert "| turning      | -30 % [-31, -30] |" in image  # the image is worth 0.5 m (30 %) on turns
     assert "| cruise       | -0 % [-1, +0]    |" in image
     assert "| turning      | -18 % [-19, -17] |" in headline and "| all          | -3 % [-5, -2]    |" in headline
-    assert "| all          | 0.04" in resolves
+    assert "| all          | 0.02" in resolves  # the fine-tuned row's alone: the blind control does not count
 
 
 def test_no_section_for_runs_without_strata():

@@ -15,14 +15,12 @@ import math
 
 import pandas as pd
 
-from selfd.report.claims import (BLIND, POINT_METRICS, TABLE_CLAIMS, TARGETS, own_targets, source_groups,
-                                 table_baseline)
+from selfd.report.claims import (CEILINGS, EXPERT, POINT_METRICS, TABLE_CLAIMS, TARGETS, is_control, own_targets,
+                                 source_groups, table_baseline)
 from selfd.report.intervals import gap_closed
-from selfd.report.layouts import DATASET_LABELS, GREY_PREFIX, METRIC_LABELS, better_sign
+from selfd.report.layouts import DATASET_LABELS, METRIC_LABELS, better_sign
 from selfd.report.paired import TableData, aligned_cells, name, stat
 
-EXPERT = "expert"  # Table 5's upper bound: the world's expert driving the same routes
-CEILINGS = ("oracle_target", "truth_web", EXPERT)
 WHAT = {"oracle_target": "what a planner of this size and budget reaches with the target's own labels (oracle_target)",
         "truth_web": "what it reaches with perfect web labels (truth_web)",
         EXPERT: "the world's expert driving the same routes (expert)"}
@@ -42,10 +40,6 @@ def _share(data: TableData, row, base, ceiling, target: str, metric: str = "ade"
     if math.isnan(share):
         return "no gap"
     return f"{100 * share:+.0f} % [{100 * lo:+.0f}, {100 * hi:+.0f}]"
-
-
-def is_control(row) -> bool:
-    return str(row).startswith((GREY_PREFIX, BLIND)) or row in CEILINGS
 
 
 def ceilings_section(table: str, group: str, data: TableData) -> str:

@@ -30,6 +30,8 @@ HOLDS, FAILS, UNRESOLVED, NOT_RUN = "holds", "does not hold", "unresolved", "not
 STATUS = {1: HOLDS, -1: FAILS, 0: UNRESOLVED}
 TARGETS = ("nuscenes_singapore", "argoverse", "waymo")  # the paper's targets for an nS-Boston source
 SOURCE, BLIND = "nuscenes_boston", "blind"
+EXPERT = "expert"  # Table 5's upper bound: the world's expert driving the same routes
+CEILINGS = ("oracle_target", "truth_web", EXPERT)  # rows that bound a method (selfd/report/ceilings.py)
 GATE_FACTOR = 0.8       # issue 11: the planner must beat the blind control by 20 %
 NO_GAIN_MARGIN = 0.05   # ours (the paper gives none): a relative gain below 5 % is "no benefit"
 RELIT = ("day", "night")  # a target's relit twins, <target>_<light> (conf/data/synthetic.yaml)
@@ -344,10 +346,17 @@ def replicates(results: list[tuple[str, Verdict]]) -> str:
     return "yes" if len(set(worlds)) == 1 and worlds[0] in (HOLDS, FAILS) else "not decided"
 
 
+def is_control(row) -> bool:
+    """A control or a ceiling, not a method: grey images, the blind fit, the ceilings' rows."""
+    return str(row).startswith((GREY_PREFIX, BLIND)) or row in CEILINGS
+
+
 def resolvable(data: TableData, base, target: str, subset: str, metric: str) -> tuple[float, str]:
     """Half the width of the 95 % interval of a paired difference between `base` and another row
-    on one column (≈ 2 × its standard error; the median over rows; NaN: none), and how measured."""
+    on one column (≈ 2 × its standard error; the median over the rows that are methods, not
+    controls or ceilings, as the power section's; NaN: none), and how measured."""
     rows = set(data.stats["row"]) - {base}
+    rows = {r for r in rows if not is_control(r)} or rows  # a control's error moves with the baseline's
     found = [c for r in sorted(rows, key=str) if (c := compare(data, (base, target), (r, target), subset, metric))]
     halves = [(c.interval.hi - c.interval.lo) / 2 for c in found if not math.isnan(c.interval.lo)]
     return (statistics.median(halves) if halves else math.nan), (found[0].note if found else "no other row")
@@ -373,7 +382,7 @@ def resolution(table: str, data: TableData, subset: str | None = None) -> str | 
         else:
             parts.append(f"{where} unknown ({note})")
     return ("; ".join(parts) + f" (half the 95 % interval of a paired difference between {name(base)} and "
-            "another row, ≈ 2 SE; median over rows)") if parts else None
+            "another row, ≈ 2 SE; median over the rows that are not controls or ceilings)") if parts else None
 
 
 ADE = METRIC_LABELS["ade"]

@@ -21,8 +21,7 @@ import statistics
 import numpy as np
 import pandas as pd
 
-from selfd.report.ceilings import is_control
-from selfd.report.claims import TABLE_CLAIMS, own_targets, resolvable, table_baseline
+from selfd.report.claims import TABLE_CLAIMS, is_control, own_targets, resolvable, table_baseline
 from selfd.report.intervals import t975
 from selfd.report.layouts import METRIC_LABELS
 from selfd.report.paired import TableData, aligned_cells, seed_runs

@@ -85,6 +85,6 @@ def strata_section(table: str, group: str, data: TableData) -> str:
         lines += [f"{title}: {a}'s ADE against {b}'s per stratum (relative Δ [95 %]; scenes resampled):", "",
                   _grid(lambda t, s: _effect(data, a, b, t, s), targets), ""]
     lines += [f"Smallest resolvable difference per stratum (m; half the 95 % interval of a paired difference "
-              f"between {base} and another row, median over rows):", "",
+              f"between {base} and another row, median over the rows that are not controls or ceilings):", "",
               _grid(lambda t, s: _resolves(data, base, t, s), targets), ""]
     return "\n".join(lines)
