@@ -98,3 +98,10 @@ def row_label(value, spec: TableSpec) -> str:
     if name.startswith(GREY_PREFIX):
         return f"{row_label(name[len(GREY_PREFIX):], spec)}, mid-grey images (control: the same weights)"
     return ROW_LABELS.get(name, name)
+
+
+def md_section(title: str, prose: str, head: list[str], body: list[list[str]]) -> str:
+    """A report section: its heading, one paragraph, then the table of `body` under `head`."""
+    import pandas as pd
+    return "\n".join([f"### {title}", "", prose, "",
+                      pd.DataFrame(body, columns=head).to_markdown(index=False, disable_numparse=True), ""])

@@ -19,11 +19,10 @@ import math
 import statistics
 
 import numpy as np
-import pandas as pd
 
 from selfd.report.claims import TABLE_CLAIMS, is_control, own_targets, resolvable, table_baseline
 from selfd.report.intervals import t975
-from selfd.report.layouts import METRIC_LABELS
+from selfd.report.layouts import METRIC_LABELS, md_section
 from selfd.report.paired import TableData, aligned_cells, seed_runs
 
 MAX_SEEDS = 100  # "more than this" beyond
@@ -99,13 +98,12 @@ def power_section(table: str, group: str, data: TableData) -> str:
         return ""
     head = ["column", "seeds × scenes", "σ seed", "σ scene", "σ rest", "resolvable (model)",
             "resolvable (bootstrap)", f"seeds for ≤ {target_diff:g}", f"scenes for ≤ {target_diff:g}"]
-    return "\n".join([f"### Power ({group})", "",
+    return md_section(f"Power ({group})",
                       f"What limits the resolution of paired differences against {base} ({unit}; median over the "
                       f"{len(rows)} rows compared): the standard deviations of a row's difference between seeds, "
                       "between scenes (routes) and the rest (an episode's own chance), the smallest resolvable "
                       "difference they imply and the bootstrap's, and the seeds (at these scenes) or scenes (at "
-                      f"these seeds) that would resolve {target_diff:g} {unit}.", "",
-                      pd.DataFrame(body, columns=head).to_markdown(index=False, disable_numparse=True), ""])
+                      f"these seeds) that would resolve {target_diff:g} {unit}.", head, body)
 
 
 def world_components(per_world: list[list[float]]) -> tuple[float, float]:
@@ -153,9 +151,8 @@ def world_power_section(table: str, group: str, data: TableData) -> str:
         return ""
     head = ["target", "worlds × seeds", f"{row} vs {base} (%)", "σ world (%)", "σ seed (%)", "± now (model)",
             "± at 2× seeds", "worlds to resolve it"]
-    return "\n".join([f"### Power over world draws ({group})", "",
+    return md_section(f"Power over world draws ({group})",
                       f"How the headline difference ({row} against {base}, {METRIC_LABELS.get(metric, metric)} "
                       f"{subset}, relative per seed) spreads between world draws and between seeds, half the pooled "
                       "interval it implies now and at twice the seeds, and the worlds (at these seeds) whose pooled "
-                      "interval would exclude 0 at the mean effect (docs/ARCHITECTURE.md \"Power\").", "",
-                      pd.DataFrame(body, columns=head).to_markdown(index=False, disable_numparse=True), ""])
+                      "interval would exclude 0 at the mean effect (docs/ARCHITECTURE.md \"Power\").", head, body)

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from selfd.report.intervals import t975
-from selfd.report.layouts import DATASET_LABELS, METRIC_LABELS
+from selfd.report.layouts import DATASET_LABELS, METRIC_LABELS, md_section
 
 
 def seed_slopes(long: pd.DataFrame, target: str, metric: str = "ade", subset: str = "all",
@@ -80,9 +80,8 @@ def slopes_section(group: str, data, paper: tuple[float, float], metric: str = "
     run = sorted(rows)
     head = ["target", f"all hours run ({run[0]:g}-{run[-1]:g} h)", f"the paper's range ({low:g}-{high:g} h)"]
     label = METRIC_LABELS.get(metric, metric)
-    return "\n".join([f"### Log-linear fit ({group})", "",
+    return md_section(f"Log-linear fit ({group})",
                       f"{label} change per decade of hours (10× the web video, m; in brackets its 95 % interval; "
                       f"in parentheses relative to the {run[0]:g} h mean): the least-squares slope of {label} on "
                       "log10(hours) per seed, mean over seeds with a t interval (pooled: each world's mean, t over "
-                      "worlds). Negative: more video, lower error.", "",
-                      pd.DataFrame(body, columns=head).to_markdown(index=False, disable_numparse=True), ""])
+                      "worlds). Negative: more video, lower error.", head, body)
