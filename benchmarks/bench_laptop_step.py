@@ -6,6 +6,8 @@ interleaved in one process at 1 thread, against today's step and the fp32 peak o
 
 - bf16 autocast: oneDNN's bf16 convolutions (AVX512-BF16 / AMX where the CPU has them); other
   numbers than fp32, so it would be an opt-in, not the default.
+- fp32 convolutions computed in bf16 (`torch.backends.mkldnn.conv.fp32_precision = "bf16"`, as
+  TF32 on a GPU): fp32 tensors throughout, oneDNN rounds inside each convolution.
 - batch 64: twice the work per kernel; another recipe (steps, learning-rate schedule), so only
   its rate per sample is measured here.
 - resnet18_w32: the wider planner of the capacity curve (issue 28), what its trainings would cost.
@@ -24,9 +26,11 @@ from benchmarks.limits import conv_gflops, conv_seconds, gemm_gflops, gemm_secon
 ROUNDS = 5
 TODAY = "today: fp32, batch 32"
 WIDE = "resnet18_w32 (twice the width), fp32, batch 32"
-VARIANTS = {TODAY: (False, 1, LAPTOP), "bf16 autocast, batch 32": (True, 1, LAPTOP),  # name -> (bf16, batch
-            "fp32, batch 64": (False, 2, LAPTOP), "bf16 autocast, batch 64": (True, 2, LAPTOP),  # multiple, planner)
-            WIDE: (False, 1, LAPTOP | {"backbone": "resnet18_w32"})}
+FP32, AUTOCAST, CONV_BF16 = {}, {"bf16": True}, {"conv_bf16": True}  # raw_steps' precision options
+VARIANTS = {TODAY: (FP32, 1, LAPTOP), "bf16 autocast, batch 32": (AUTOCAST, 1, LAPTOP),  # name -> (precision,
+            "fp32 convolutions in bf16, batch 32": (CONV_BF16, 1, LAPTOP),              # batch multiple, planner)
+            "fp32, batch 64": (FP32, 2, LAPTOP), "bf16 autocast, batch 64": (AUTOCAST, 2, LAPTOP),
+            WIDE: (FP32, 1, LAPTOP | {"backbone": "resnet18_w32"})}
 
 
 def _doubled(batch: dict, times: int) -> dict:
@@ -40,8 +44,8 @@ def run() -> list[Result]:
     try:
         small = _batch(_dataset(tmp, LAPTOP["image_size"]))
         flops = {name: sum(training_flops(model(**planner), small)) / 1e9 for name, (_, _, planner) in VARIANTS.items()}
-        fns = {name: raw_steps(_doubled(small, k), fused=True, channels_last=True, bf16=bf16, **planner)
-               for name, (bf16, k, planner) in VARIANTS.items()}
+        fns = {name: raw_steps(_doubled(small, k), fused=True, channels_last=True, **precision, **planner)
+               for name, (precision, k, planner) in VARIANTS.items()}
         fns["gemm"], fns["conv"] = gemm_seconds(), conv_seconds()
         step = interleaved(fns, ROUNDS)
     finally:

@@ -17,6 +17,7 @@ the share of peak the step would reach if everything but its convolutions took n
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import statistics
@@ -61,23 +62,38 @@ def _image(batch: dict, channels_last: bool) -> torch.Tensor:
     return batch["image"].contiguous(memory_format=torch.channels_last) if channels_last else batch["image"]
 
 
-def raw_steps(batch: dict, fused: bool, channels_last: bool, compile: bool = False, bf16: bool = False, **planner):
+@contextlib.contextmanager
+def conv_precision(precision: str | None):
+    """oneDNN's internal precision for fp32 convolutions ("bf16": fp32 tensors, bf16 arithmetic,
+    as TF32 on a GPU); None leaves it as it is."""
+    conv = torch.backends.mkldnn.conv
+    old = conv.fp32_precision
+    conv.fp32_precision = precision or old
+    try:
+        yield
+    finally:
+        conv.fp32_precision = old
+
+
+def raw_steps(batch: dict, fused: bool, channels_last: bool, compile: bool = False, bf16: bool = False,
+              conv_bf16: bool = False, **planner):
     """A call of STEPS forward + loss + backward + Adam steps on one batch already in memory
-    (through torch.compile where `compile`, under bf16 autocast where `bf16`); made with one
-    warm-up call."""
+    (through torch.compile where `compile`, under bf16 autocast where `bf16`, fp32 convolutions
+    computed in bf16 where `conv_bf16`); made with one warm-up call."""
     net = model(channels_last, **planner)
     opt = torch.optim.Adam(net.parameters(), 1e-3, fused=fused)
     image = _image(batch, channels_last)
     forward = torch.compile(net) if compile else net
 
     def run() -> None:
-        for _ in range(STEPS):
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-                out = forward(image, batch["speed"], batch["command"])
-                loss, _ = planner_loss(net, out, batch, LossConfig())
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
+        with conv_precision("bf16" if conv_bf16 else None):
+            for _ in range(STEPS):
+                with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                    out = forward(image, batch["speed"], batch["command"])
+                    loss, _ = planner_loss(net, out, batch, LossConfig())
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
     run()  # warm-up: allocator, Adam state (and the compile)
     return run
 
