@@ -73,3 +73,9 @@ def test_the_hours_claim_reads_the_papers_range():
                   .assign(**{"tags.hours": lambda d: d["tags.row"]}), BY_NAME["hours"])
     assert more_hours_help(low=10.0)(below).status == NOT_RUN
     assert more_hours_help()(below).status != NOT_RUN
+
+
+def test_a_seed_short_of_an_hours_value_is_not_fitted():
+    data = _hours_data(-0.05, seeds=(0, 1, 2))
+    short = data.long[~((data.long["seed"].astype(int) == 2) & (data.long["row"] == 100.0))]
+    assert len(seed_slopes(short, "waymo")) == 2 and len(seed_slopes(short, "waymo", high=30.0)) == 3

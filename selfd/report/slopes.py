@@ -1,11 +1,11 @@
 """Fig. 7's log-linear fit: the error's change per decade of hours of web video (10x the video),
 per target, with its 95 % interval (issue 28; docs/ARCHITECTURE.md "Fig. 7's fit").
 
-Per seed, the least-squares slope of the metric on log10(hours) over the hours that seed ran in
-a range; the slope shown is the mean over seeds, its interval Student's t over seeds (each seed's
-hours points share its teacher and evaluation scenes, so the seed is the unit). Pooled over world
-draws: each world's mean slope, t over worlds. Two ranges: the paper's (its figure's 10-100 h) and
-every hours value run.
+Per seed, the least-squares slope of the metric on log10(hours) over the hours run in a range
+(only the seeds that ran them all); the slope shown is the mean over seeds, its interval
+Student's t over seeds (a seed's hours points share its teacher and the evaluation scenes, so
+the seed is the unit). Pooled over world draws: each world's mean slope, t over worlds. Two
+ranges: the paper's (its figure's 10-100 h) and every hours value run.
 """
 from __future__ import annotations
 
@@ -21,14 +21,16 @@ from selfd.report.layouts import DATASET_LABELS, METRIC_LABELS, md_section
 
 def seed_slopes(long: pd.DataFrame, target: str, metric: str = "ade", subset: str = "all",
                 low: float = 0.0, high: float = math.inf) -> list[float]:
-    """Each seed's slope (metric per decade of hours) over its hours in [low, high] (two or more)."""
+    """Each seed's slope (metric per decade of hours) over the hours in [low, high] (two or more),
+    for the seeds that ran every one of them: a seed short of the highest hours would fit another
+    range."""
     df = long[(long["target"] == target) & (long["metric"] == metric) & (long["subset"] == subset)]
     hours = df["row"].astype(float)
-    df = df[(hours >= low) & (hours <= high)]
-    slopes = []
+    df = df.assign(hours=hours)[(hours >= low) & (hours <= high)]
+    wanted, slopes = set(df["hours"]), []
     for _, runs in df.groupby("seed"):
-        points = runs.groupby(runs["row"].astype(float))["value"].mean()
-        if len(points) >= 2:
+        points = runs.groupby("hours")["value"].mean()
+        if len(wanted) >= 2 and set(points.index) == wanted:
             slopes.append(float(np.polyfit(np.log10(points.index.to_numpy()), points.to_numpy(), 1)[0]))
     return slopes
 
