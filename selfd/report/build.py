@@ -241,8 +241,9 @@ def build_report(uri: str, out: str | Path, table_dir: str | Path = TABLE_DIR,
         report.markdown += "".join("\n" + text for group, data in table_groups(report)
                                    if data.worlds and (text := world_power_section(spec.name, group, data)))
         if spec.figure and spec.figure.kind == "hours_curve":  # Fig. 7: the per-decade fit
+            hours = paper_hours(spec, paper)
             report.markdown += "".join("\n" + text for group, data in table_groups(report)
-                                       if (text := slopes_section(group, data, paper_hours(spec, paper))))
+                                       if (text := slopes_section(group, data, hours)))
         if spec.episodes:  # the recorded closed-loop episodes, linked (Table 5)
             report.markdown += "\n" + closed_loop_records(uri, runs, db_ids, out, folder=spec.name)
         written.append(write_text(out / f"{spec.name}.md", report.markdown))

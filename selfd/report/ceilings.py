@@ -80,7 +80,7 @@ def headroom_line(table: str, data: TableData) -> str:
     base, (metric, subset) = table_baseline(table), _metric(table)
     parts = []
     for group, part in source_groups(table, "", data):
-        rows, where = set(part.stats["row"]), group.split(" · ")[-1]
+        rows, where = set(part.stats["row"]), group.lstrip(" ·")  # "source X", or "" for a whole table
         for ceiling in (c for c in CEILINGS if c in rows and base in rows):
             targets = [t for t in own_targets(part, (base, ceiling), subset, metric) if t in TARGETS or metric != "ade"]
             cells = ", ".join(f"{DATASET_LABELS.get(t, t)} {_headroom(part, base, ceiling, t, metric, subset, True)}"

@@ -44,8 +44,9 @@ def hours_axis(ax, hours: list[float], paper: tuple[float, float]) -> None:
 
 
 def _fit_line(ax, hours: np.ndarray, means: np.ndarray, colour: str) -> None:
-    """The log-linear fit of one line (the mean over seeds on log10 hours: the slope the report's
-    fit section gives), wide and faint behind the points."""
+    """The log-linear fit of one line's means over seeds on log10 hours, wide and faint behind
+    the points (the report's fit section fits per seed, over the seeds that ran every hours value:
+    the same slope where every seed ran them all)."""
     if len(hours) < 2:
         return
     slope, level = np.polyfit(np.log10(hours), means, 1)

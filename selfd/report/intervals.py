@@ -138,15 +138,24 @@ def _rel(x: float, base: float) -> float:
     return x / base if base else math.nan
 
 
+def t_interval(values) -> tuple[float, float, float, float]:
+    """(mean, lo, hi, se): the mean of values and its 95 % Student's t interval; NaN bounds and se
+    with one value."""
+    v = np.asarray(values, np.float64)
+    mean = float(v.mean())
+    if len(v) < 2:
+        return mean, math.nan, math.nan, math.nan
+    se = float(v.std(ddof=1) / math.sqrt(len(v)))
+    half = t975(len(v) - 1) * se
+    return mean, mean - half, mean + half, se
+
+
 def over_seeds(a, b) -> Interval:
     """t interval of the mean paired difference of per-seed values a, b (S,); NaN bounds with one seed."""
     a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    d, base = a - b, float(b.mean())
-    diff = float(d.mean())
-    se = float(d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else math.nan
-    half = t975(len(d) - 1) * se if len(d) > 1 else math.nan
-    return Interval(diff, diff - half, diff + half, _rel(diff, base), _rel(diff - half, base),
-                    _rel(diff + half, base), se, "t over seeds")
+    base = float(b.mean())
+    diff, lo, hi, se = t_interval(a - b)
+    return Interval(diff, lo, hi, _rel(diff, base), _rel(lo, base), _rel(hi, base), se, "t over seeds")
 
 
 def point(a: float, b: float) -> Interval:

@@ -15,7 +15,7 @@ import statistics
 import numpy as np
 import pandas as pd
 
-from selfd.report.intervals import t975
+from selfd.report.intervals import t_interval
 from selfd.report.layouts import DATASET_LABELS, METRIC_LABELS, md_section
 
 
@@ -35,26 +35,17 @@ def seed_slopes(long: pd.DataFrame, target: str, metric: str = "ade", subset: st
     return slopes
 
 
-def mean_interval(values: list[float]) -> tuple[float, float, float]:
-    """(mean, lo, hi): the mean and its 95 % t interval (NaN bounds with one value)."""
-    mean = statistics.mean(values)
-    if len(values) < 2:
-        return mean, math.nan, math.nan
-    half = t975(len(values) - 1) * statistics.stdev(values) / math.sqrt(len(values))
-    return mean, mean - half, mean + half
-
-
 def decade_slope(data, target: str, metric: str = "ade", subset: str = "all", low: float = 0.0,
                  high: float = math.inf) -> tuple[tuple[float, float, float], int, str] | None:
     """((slope, lo, hi), n, unit) of one target: over seeds, or over worlds for pooled data."""
     if data.worlds:
         per_world = [statistics.mean(s) for w in data.worlds
                      if w.long is not None and (s := seed_slopes(w.long, target, metric, subset, low, high))]
-        return (mean_interval(per_world), len(per_world), "worlds") if per_world else None
+        return (t_interval(per_world)[:3], len(per_world), "worlds") if per_world else None
     if data.long is None:
         return None
     slopes = seed_slopes(data.long, target, metric, subset, low, high)
-    return (mean_interval(slopes), len(slopes), "seeds") if slopes else None
+    return (t_interval(slopes)[:3], len(slopes), "seeds") if slopes else None
 
 
 def _cell(fit, level: float | None) -> str:

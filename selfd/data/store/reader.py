@@ -123,7 +123,7 @@ class Store:
         layout = ("shard", "offset", "length", "agents_offset", "agents_count")
         self._shard, self._offset, self._length, self._agents_offset, self._agents_count = (
             ix[c].to_numpy(np.int64) for c in layout)
-        self._maps: dict = {}  # agents.npy's memmap (small), and each shard's open file
+        self._open: dict = {}  # agents.npy's memmap (small), and each shard's open file
         self._pid = None
 
     def __len__(self) -> int:
@@ -133,18 +133,18 @@ class Store:
         return f"Store({str(self.path)!r}, {len(self)} samples, {self.encoding}, {self.digest[:12]})"
 
     def __getstate__(self) -> dict:
-        return {**self.__dict__, "_maps": {}, "_pid": None}  # open files never cross processes
+        return {**self.__dict__, "_open": {}, "_pid": None}  # open files never cross processes
 
     def _opened(self, key):
         """A shard's open file (int) or the agents' memmap (None), opened once per process."""
         if self._pid != os.getpid():
-            self._maps, self._pid = {}, os.getpid()
-        if key not in self._maps:
+            self._open, self._pid = {}, os.getpid()
+        if key not in self._open:
             if key is None:
-                self._maps[key] = np.load(self.path / AGENTS, mmap_mode="r")
+                self._open[key] = np.load(self.path / AGENTS, mmap_mode="r")
             else:  # unbuffered: pread goes straight to the page cache, nothing kept here
-                self._maps[key] = open(self.path / self.manifest["shards"][key]["file"], "rb", buffering=0)
-        return self._maps[key]
+                self._open[key] = open(self.path / self.manifest["shards"][key]["file"], "rb", buffering=0)
+        return self._open[key]
 
     def _position(self, i) -> int:
         i = operator.index(i)
