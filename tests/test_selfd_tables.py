@@ -59,6 +59,19 @@ def test_every_row_reads_one_teacher_and_no_target_frame_before_evaluation():
     assert "prior" in by_row["finetuned_whatif_prior"].plan.nodes["label.1"].inputs
 
 
+def test_the_capacity_tables_narrow_rows_are_fig_7s_and_its_wide_rows_widen_every_training():
+    hours = {c.row: c for c in _cells("hours")}
+    capacity = {c.row: c for c in _cells("capacity")}
+    for level in ("low", "mid", "high"):
+        narrow, wide = capacity[f"narrow_{level}"].plan.nodes, capacity[f"wide_{level}"].plan.nodes
+        assert {r: n.ref for r, n in narrow.items()} == {r: n.ref for r, n in hours[f"hours_{level}"].plan.nodes.items()}
+        assert wide["prepare.web.train"].ref == narrow["prepare.web.train"].ref  # the same web video
+        for ref in ("teacher", "pretrain.1", "finetune.1"):
+            assert wide[ref].ref != narrow[ref].ref
+        assert capacity[f"wide_{level}"].config["profile"]["backbone"] == "resnet18_w32"
+        assert capacity[f"narrow_{level}"].config["profile"]["backbone"] == "resnet18_w16"
+
+
 def test_a_second_iteration_labels_with_the_first_fine_tuned_student():
     nodes = next(c for c in _cells("iterations") if c.row == "iter2_finetuned").plan.nodes
     assert nodes["label.2"].inputs["teacher"] == nodes["finetune.1"].ref

@@ -9,10 +9,11 @@ import pytest
 from test_claims import _data, _runs, _scene_effect
 
 from selfd.report.claims import FAILS, HOLDS, NOT_RUN, PAPER_HOURS, more_hours_help
-from selfd.report.curves import paper_hours
+from selfd.errors import SelfdError
+from selfd.report.curves import hours_figure, paper_hours
 from selfd.report.layouts import BY_NAME
 from selfd.report.paired import pooled_data
-from selfd.report.slopes import decade_slope, seed_slopes, slopes_section
+from selfd.report.slopes import decade_slope, seed_slopes, series_slopes_section, slopes_section
 
 HOURS = (1.0, 3.0, 10.0, 30.0, 100.0)
 
@@ -79,3 +80,42 @@ def test_a_seed_short_of_an_hours_value_is_not_fitted():
     data = _hours_data(-0.05, seeds=(0, 1, 2))
     short = data.long[~((data.long["seed"].astype(int) == 2) & (data.long["row"] == 100.0))]
     assert len(seed_slopes(short, "waymo")) == 2 and len(seed_slopes(short, "waymo", high=30.0)) == 3
+
+
+def _capacity_runs(slopes: dict[str, float], seeds=(0, 1, 2)) -> pd.DataFrame:
+    """Named rows <width>_<hours> tagged with their hours and backbone, ADE falling by
+    slopes[backbone] per decade."""
+    rng, scenes, cells, tags = np.random.default_rng(3), _scene_effect(), {}, {}
+    for backbone, slope in slopes.items():
+        for h in HOURS[:3]:
+            for seed in seeds:
+                row = f"{backbone}_{h:g}"
+                cells[(row, seed)] = {"waymo": scenes + slope * math.log10(h) + 0.002 * rng.standard_normal(len(scenes))}
+                tags[row] = (str(h), backbone)
+    runs = _runs(cells)
+    return runs.assign(**{"tags.hours": runs["tags.row"].map(lambda r: tags[r][0]),
+                          "tags.backbone": runs["tags.row"].map(lambda r: tags[r][1])})
+
+
+def test_the_capacity_fit_is_per_backbone():
+    runs = _capacity_runs({"resnet18_w16": -0.02, "resnet18_w32": -0.08})
+    text = series_slopes_section(runs, "backbone")
+    assert "### Log-linear fit per backbone (smoke, synthetic world 0)" in text and "over 1-10 h" in text
+    head = next(line for line in text.splitlines() if line.startswith("| target"))
+    assert [c.strip() for c in head.split("|")[2:4]] == ["resnet18_w16", "resnet18_w32"]
+    row = next(line for line in text.splitlines() if line.startswith("| Waymo")).split("|")
+    assert row[2].strip().startswith("-0.020 [") and row[3].strip().startswith("-0.080 [") and "3 seeds" in row[3]
+    assert series_slopes_section(runs.drop(columns="tags.backbone"), "backbone") == ""
+
+
+def test_the_capacity_curve_draws_a_line_per_backbone_and_target(tmp_path):
+    runs = _capacity_runs({"resnet18_w16": -0.02, "resnet18_w32": -0.08})
+    fig = hours_figure(runs, metrics=("ade",), series="backbone")
+    labels = fig.axes[0].get_legend_handles_labels()[1]
+    assert sorted(label for label in labels if label.startswith("Waymo")) == [
+        "Waymo (smoke, synthetic world 0, resnet18_w16)", "Waymo (smoke, synthetic world 0, resnet18_w32)"]
+    variant = runs.assign(report_row=runs["tags.row"].where(runs["tags.backbone"] == "resnet18_w16", "other (x=1)"))
+    labels = hours_figure(variant, metrics=("ade",), series="backbone").axes[0].get_legend_handles_labels()[1]
+    assert [label for label in labels if label.startswith("Waymo")] == ["Waymo (smoke, synthetic world 0, resnet18_w16)"]
+    with pytest.raises(SelfdError, match="no runs with a backbone tag"):
+        hours_figure(runs.drop(columns="tags.backbone"), series="backbone")

@@ -84,6 +84,7 @@ def test_every_committed_table_has_a_complete_spec():
     assert set(TABLE_CLAIMS) <= {s.name for s in specs}  # claims only of tables that exist
     by_name = {s.name: s for s in specs}
     assert by_name["hours"].figure == Figure("hours_curve", "hours.png", "curve")
+    assert by_name["capacity"].figure == Figure("hours_curve", "capacity.png", "curve", series="backbone")
     assert by_name["harsh_statistics"].columns[:3] == (("", "all", "total_scenes"), ("", "all", "night_scenes"),
                                                        ("", "all", "rainy_scenes"))
 

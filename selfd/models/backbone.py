@@ -50,6 +50,7 @@ def _torchvision(name: str):
 
 
 BACKBONES = {"resnet18": _torchvision("resnet18"), "resnet34": _torchvision("resnet34"),
+             "resnet50": _torchvision("resnet50"),
              "resnet18_w16": _narrow(16), "resnet18_w32": _narrow(32)}
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)

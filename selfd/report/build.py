@@ -30,7 +30,7 @@ from selfd.report.curves import paper_hours, plot_hours_curve
 from selfd.report.episodes import closed_loop_records
 from selfd.report.paper import load_paper
 from selfd.report.power import power_section, world_power_section
-from selfd.report.slopes import slopes_section
+from selfd.report.slopes import series_slopes_section, slopes_section
 from selfd.report.strata import strata_section
 from selfd.report.table_conf import TABLE_DIR, TableSpec, load_specs
 from selfd.report.tables import TableReport, table_report
@@ -99,7 +99,7 @@ def table_figure(spec: TableSpec, uri: str, runs: pd.DataFrame, db_ids: set[str]
 
         def curve():
             try:
-                return plot_hours_curve(resolve_variants(runs, spec)[0], path, paper=hours)
+                return plot_hours_curve(resolve_variants(runs, spec)[0], path, paper=hours, series=figure.series)
             except SelfdError:  # no run with an hours tag
                 return None
         return _replace_figure(path, curve)
@@ -240,7 +240,9 @@ def build_report(uri: str, out: str | Path, table_dir: str | Path = TABLE_DIR,
                                    if (text := section(spec.name, group, data)))
         report.markdown += "".join("\n" + text for group, data in table_groups(report)
                                    if data.worlds and (text := world_power_section(spec.name, group, data)))
-        if spec.figure and spec.figure.kind == "hours_curve":  # Fig. 7: the per-decade fit
+        if spec.figure and spec.figure.kind == "hours_curve" and spec.figure.series:  # the capacity curve's fit
+            report.markdown += series_slopes_section(resolve_variants(runs, spec)[0], spec.figure.series)
+        elif spec.figure and spec.figure.kind == "hours_curve":  # Fig. 7: the per-decade fit
             hours = paper_hours(spec, paper)
             report.markdown += "".join("\n" + text for group, data in table_groups(report)
                                        if (text := slopes_section(group, data, hours)))

@@ -519,6 +519,19 @@ def _hours(claim) -> list[Claim]:
     ]
 
 
+@claims("capacity", baseline="narrow_high")
+def _capacity(claim) -> list[Claim]:
+    return [
+        # Ours, beyond the paper: Sec. 4.5 (beside Fig. 7) says more web video "requires further study
+        # in the future, e.g., with respect to larger network capacity". Both are controls: the paper
+        # states no result to reproduce.
+        claim(f"A wider planner lowers the {ADE} at the most hours of web video: wide_high beats narrow_high "
+              "on every target", better_on_every_target("wide_high", "narrow_high"), control=True),
+        claim(f"A wider planner lowers the {ADE} at the fewest hours of web video: wide_low beats narrow_low "
+              "on every target", better_on_every_target("wide_low", "narrow_low"), control=True),
+    ]
+
+
 @claims("closed_loop", baseline="bev_planner", metric="sr", unit="points", sized_for=6.0)  # issue 30: per weather
 def _closed_loop(claim) -> list[Claim]:
     return [

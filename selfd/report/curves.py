@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 from selfd.errors import SelfdError
-from selfd.report.aggregate import runs_to_long, summarize
+from selfd.report.aggregate import REPORT_ROW, runs_to_long, summarize
 from selfd.report.layouts import DATASET_LABELS, METRIC_LABELS
 from selfd.report.paper import load_paper
 from selfd.report.table_conf import TableSpec, project_specs
@@ -20,9 +20,11 @@ BY_HOURS = TableSpec("hours curve", row_field="hours")  # a curve's points: the 
 
 def paper_hours(spec: TableSpec | None = None, paper: dict | None = None) -> tuple[float, float]:
     """The hours range of the paper's figure (paper_tables.yaml) of the table `spec`, by default
-    the project's table whose figure is the hours curve."""
-    if spec is None:
-        spec = next((s for s in project_specs() if s.figure and s.figure.kind == "hours_curve"), BY_HOURS)
+    (and for a table that is not the paper's: the capacity curve) the project's paper table whose
+    figure is the hours curve (Fig. 7)."""
+    if spec is None or not spec.paper_key:
+        spec = next((s for s in project_specs() if s.figure and s.figure.kind == "hours_curve" and s.paper_key),
+                    BY_HOURS)
     entry = ((load_paper() if paper is None else paper).get(spec.paper_key) or {}).get("hours")
     if not entry:
         raise SelfdError(f"{spec.path or spec.name}: the paper's tables give no hours range under "
@@ -54,32 +56,54 @@ def _fit_line(ax, hours: np.ndarray, means: np.ndarray, colour: str) -> None:
     ax.plot(x, level + slope * np.log10(x), color=colour, lw=4, alpha=0.25, solid_capstyle="round", zorder=1)
 
 
+def series_long(runs: pd.DataFrame, series: str = "") -> pd.DataFrame:
+    """runs_to_long with the hours as rows and a `series` column: each run's value of the tag
+    `series` ("" without one). A variant of a named row (its REPORT_ROW is not its row) is left
+    out: its config is not the line's."""
+    if REPORT_ROW in runs and "tags.row" in runs:
+        runs = runs[runs[REPORT_ROW].isna() | (runs[REPORT_ROW] == runs["tags.row"])]
+    long = runs_to_long(runs, BY_HOURS)
+    if not series:
+        return long.assign(series="")
+    column = f"tags.{series}"
+    if column not in runs:
+        raise SelfdError(f"no runs with a {series} tag to draw as lines")
+    return long.assign(series=long["run_id"].map(runs.set_index("run_id")[column]).fillna("unknown"))
+
+
+def _series_stats(long: pd.DataFrame) -> pd.DataFrame:
+    """summarize per series value, with the `series` column kept."""
+    parts = [summarize(part).assign(series=value) for value, part in long.groupby("series", sort=True)]
+    return pd.concat(parts, ignore_index=True) if parts else summarize(long).assign(series="")
+
+
 def hours_figure(runs: pd.DataFrame, metrics=("ade", "fde"), subset: str = "all",
-                 paper: tuple[float, float] | None = None):
-    """The figure: one panel per metric, one line per target, error bars the std over seeds, each
+                 paper: tuple[float, float] | None = None, series: str = ""):
+    """The figure: one panel per metric, one line per target (and per value of the run tag
+    `series`, where given: the capacity curve's backbones), error bars the std over seeds, each
     line's log-linear fit behind it; one legend, below the panels (never over the data)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    stats = summarize(runs_to_long(runs, BY_HOURS))
+    stats = _series_stats(series_long(runs, series))
     stats = stats[(stats["subset"] == subset) & stats["metric"].isin(metrics)]
     if stats.empty:
         raise SelfdError(f"no runs with an hours tag and {'/'.join(metrics)} metrics to plot")
     hours = sorted(float(h) for h in stats["row"].unique())
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.5 * len(metrics), 3.6), squeeze=False)
     for ax, metric in zip(axes[0], metrics):
-        lines = list(stats[stats["metric"] == metric].groupby(["target", "profile", "data"]))
-        targets = sorted({t for (t, _, _), _ in lines})
-        groups = sorted({(p, d) for (_, p, d), _ in lines})
-        for i, ((target, profile, data), curve) in enumerate(lines):
+        lines = list(stats[stats["metric"] == metric].groupby(["target", "profile", "data", "series"]))
+        targets = sorted({t for (t, *_), _ in lines})
+        groups = sorted({tuple(g) for (_, *g), _ in lines})
+        for i, ((target, *group), curve) in enumerate(lines):
             curve = curve.sort_values("row")
             x = curve["row"].to_numpy(float) * 10 ** (_DODGE * (i - (len(lines) - 1) / 2))
-            g = groups.index((profile, data))  # a target's colour; a group's (world's) marker and line
+            g = groups.index(tuple(group))  # a target's colour; a group's (world's, series') marker and line
             colour = f"C{targets.index(target)}"
             ax.errorbar(x, curve["mean"], yerr=curve["std"].fillna(0.0), marker=_MARKERS[g % len(_MARKERS)],
                         ls=_LINES[g % len(_LINES)], color=colour, ms=4, capsize=3,
-                        label=f"{DATASET_LABELS.get(target, target)} ({profile}, {data})")
+                        label=f"{DATASET_LABELS.get(target, target)} ({', '.join(filter(None, group))})")
             _fit_line(ax, curve["row"].to_numpy(float), curve["mean"].to_numpy(float), colour)
         hours_axis(ax, hours, paper or paper_hours())
         ax.set_ylabel(f"{METRIC_LABELS.get(metric, metric)} (m)")
@@ -95,11 +119,11 @@ def hours_figure(runs: pd.DataFrame, metrics=("ade", "fde"), subset: str = "all"
 
 
 def plot_hours_curve(runs: pd.DataFrame, path: str | Path, metrics=("ade", "fde"), subset: str = "all",
-                     paper: tuple[float, float] | None = None) -> Path:
+                     paper: tuple[float, float] | None = None, series: str = "") -> Path:
     """hours_figure as a PNG at `path` (runs without an hours tag are left out); returns the path."""
     import matplotlib.pyplot as plt
     try:
-        fig = hours_figure(runs, metrics, subset, paper)
+        fig = hours_figure(runs, metrics, subset, paper, series)
     except SelfdError as e:
         raise SelfdError(f"{path}: {e}") from None
     path = Path(path)

@@ -15,6 +15,7 @@ import statistics
 import numpy as np
 import pandas as pd
 
+from selfd.report.curves import series_long
 from selfd.report.intervals import t_interval
 from selfd.report.layouts import DATASET_LABELS, METRIC_LABELS, md_section
 
@@ -35,6 +36,13 @@ def seed_slopes(long: pd.DataFrame, target: str, metric: str = "ade", subset: st
     return slopes
 
 
+def over_seeds(long: pd.DataFrame, target: str, metric: str = "ade", subset: str = "all", low: float = 0.0,
+               high: float = math.inf) -> tuple[tuple[float, float, float], int, str] | None:
+    """((slope, lo, hi), n, "seeds"): the mean of seed_slopes with its t interval, or None."""
+    slopes = seed_slopes(long, target, metric, subset, low, high)
+    return (t_interval(slopes)[:3], len(slopes), "seeds") if slopes else None
+
+
 def decade_slope(data, target: str, metric: str = "ade", subset: str = "all", low: float = 0.0,
                  high: float = math.inf) -> tuple[tuple[float, float, float], int, str] | None:
     """((slope, lo, hi), n, unit) of one target: over seeds, or over worlds for pooled data."""
@@ -42,10 +50,16 @@ def decade_slope(data, target: str, metric: str = "ade", subset: str = "all", lo
         per_world = [statistics.mean(s) for w in data.worlds
                      if w.long is not None and (s := seed_slopes(w.long, target, metric, subset, low, high))]
         return (t_interval(per_world)[:3], len(per_world), "worlds") if per_world else None
-    if data.long is None:
+    return None if data.long is None else over_seeds(data.long, target, metric, subset, low, high)
+
+
+def _level(long: pd.DataFrame, target: str, metric: str = "ade", subset: str = "all") -> float | None:
+    """The mean over seeds at the fewest hours (what a slope is relative to)."""
+    df = long[(long["target"] == target) & (long["metric"] == metric) & (long["subset"] == subset)]
+    if df.empty:
         return None
-    slopes = seed_slopes(data.long, target, metric, subset, low, high)
-    return (t_interval(slopes)[:3], len(slopes), "seeds") if slopes else None
+    hours = df["row"].astype(float)
+    return float(df[hours == hours.min()]["value"].mean())
 
 
 def _cell(fit, level: float | None) -> str:
@@ -78,3 +92,26 @@ def slopes_section(group: str, data, paper: tuple[float, float], metric: str = "
                       f"in parentheses relative to the {run[0]:g} h mean): the least-squares slope of {label} on "
                       "log10(hours) per seed, mean over seeds with a t interval (pooled: each world's mean, t over "
                       "worlds). Negative: more video, lower error.", head, body)
+
+
+def series_slopes_section(runs: pd.DataFrame, series: str, metric: str = "ade") -> str:
+    """Markdown of the per-decade slope of each target for each value of the run tag `series`
+    (the capacity table's backbones), one table per (profile, data) group; "" without runs."""
+    if runs.empty or f"tags.{series}" not in runs:
+        return ""
+    long = series_long(runs, series)
+    long = long[(long["metric"] == metric) & (long["subset"] == "all")]
+    out, label = [], METRIC_LABELS.get(metric, metric)
+    for (profile, data), group in long.groupby(["profile", "data"], sort=True):
+        values = sorted(set(group["series"]))
+        parts = {v: group[group["series"] == v] for v in values}
+        body = [[DATASET_LABELS.get(t, t)] + [_cell(over_seeds(parts[v], t, metric), _level(parts[v], t, metric))
+                                              for v in values] for t in sorted(set(group["target"]))]
+        hours = sorted(set(group["row"].astype(float)))
+        out.append(md_section(
+            f"Log-linear fit per {series} ({profile}, {data})",
+            f"{label} change per decade of hours (10× the web video, m; in brackets its 95 % interval; in "
+            f"parentheses relative to that {series}'s {hours[0]:g} h mean) over {hours[0]:g}-{hours[-1]:g} h: the "
+            f"least-squares slope of {label} on log10(hours) per seed, mean over seeds with a t interval.",
+            ["target", *values], body))
+    return "".join("\n" + text for text in out)

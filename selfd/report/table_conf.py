@@ -17,7 +17,8 @@ the report reads:
   - `row_field`: which run field makes the rows: `row` (the row tag), `target` (the dataset:
     Table 7) or `hours` (the hours tag, as numbers: Fig. 7);
   - `counts`: the numbers are counts (every logged metric, no "best");
-  - `figure`: {kind, file, link, row}: `hours_curve` (drawn from the runs, selfd/report/curves.py),
+  - `figure`: {kind, file, link, row, series}: `hours_curve` (drawn from the runs,
+    selfd/report/curves.py; `series`: a run tag whose values are lines of their own),
     `bars` (the table's columns as grouped bars per row, selfd/report/bars.py) or `artifact` (the
     file the latest run of `row` logged); embedded in the table's page and linked from index.md as `link`;
   - `episodes`: link the closed-loop episodes the runs recorded (selfd/report/episodes.py);
@@ -50,6 +51,7 @@ class Figure:
     file: str                 # its name next to the table's report, e.g. hours.png
     link: str = "figure"      # its link text in index.md
     row: str = ""             # artifact: the row whose latest run logged `file`
+    series: str = ""          # hours_curve: the run tag whose values are separate lines (capacity: backbone)
 
 
 @dataclass(frozen=True)
@@ -120,7 +122,7 @@ def declared_columns(conf: dict, spec: TableSpec, path: str = "") -> list[tuple[
 
 def _figure(value, where: str) -> Figure:
     if not isinstance(value, dict):
-        raise SelfdError(f"{where}: report.figure: expected {{kind, file, link, row}}, got {value!r}")
+        raise SelfdError(f"{where}: report.figure: expected {{kind, file, link, row, series}}, got {value!r}")
     known = {f.name for f in fields(Figure)}
     if unknown := sorted(set(value) - known):
         raise SelfdError(f"{where}: report.figure: unknown key {unknown[0]!r}; known: {', '.join(sorted(known))}")
@@ -211,8 +213,9 @@ def spec_problems(spec: TableSpec, paper: dict) -> list[str]:
         problems.append(f"{where}: report.paper {spec.paper_key!r} is not a table of paper_tables.yaml")
     if not spec.columns:
         problems.append(f"{where}: no columns x metrics")
-    if spec.figure and spec.figure.kind == "hours_curve" and "hours" not in (paper.get(spec.paper_key) or {}):
-        problems.append(f"{where}: an hours curve needs the paper's hours range (paper_tables.yaml)")
+    if (spec.figure and spec.figure.kind == "hours_curve" and spec.paper_key
+            and "hours" not in (paper.get(spec.paper_key) or {})):
+        problems.append(f"{where}: an hours curve of a paper table needs its hours range (paper_tables.yaml)")
     if spec.figure and spec.figure.kind == "artifact" and spec.figure.row not in spec.rows:
         problems.append(f"{where}: report.figure.row {spec.figure.row!r} is not a row of the table")
     return problems
