@@ -2,7 +2,7 @@
 verdict, the table and claims.png."""
 from __future__ import annotations
 
-from selfd.report.claims import FAILS, HOLDS, UNRESOLVED, Claim, Effect, Verdict
+from selfd.report.claims import FAILS, HOLDS, NOT_RUN, UNRESOLVED, Claim, Effect, Verdict
 from selfd.report.claims_table import claims_rows, effect_text, key_effect, limit, plot_claims
 
 
@@ -52,3 +52,14 @@ def test_claims_table_and_figure(tmp_path):
     assert path.read_bytes()[:4] == b"\x89PNG"
     nothing = [(c1, "g", Verdict(UNRESOLVED, "e"))]
     assert plot_claims(nothing, {}, {}, tmp_path / "none.png") is None and not (tmp_path / "none.png").exists()
+
+
+def test_what_limits_a_claim_is_read_where_it_ran_not_in_a_pooled_group_not_run():
+    c = Claim("hours", "More video helps", None)
+    verdicts = [(c, "laptop, synthetic world 0", _v(UNRESOLVED, B)),
+                (c, "laptop, synthetic world 1", Verdict(NOT_RUN, "missing runs")),
+                (c, "laptop, synthetic pooled", Verdict(NOT_RUN, "missing runs"))]
+    grid, _ = claims_rows(verdicts, {}, {})
+    assert grid.iloc[0]["what limits it"].startswith("Waymo ADE: +2 % [-3, +7]")
+    ran = verdicts[:2] + [(c, "laptop, synthetic pooled", _v(UNRESOLVED, A))]
+    assert claims_rows(ran, {}, {})[0].iloc[0]["what limits it"].startswith("nS-Singapore ADE")

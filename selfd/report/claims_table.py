@@ -79,7 +79,7 @@ def _cell(v: Verdict | None) -> str:
 def claims_rows(verdicts: list[tuple[Claim, str, Verdict]], paper: dict[Claim, Verdict],
                 labels: dict[str, str], headroom: dict | None = None) -> tuple[pd.DataFrame, list[str]]:
     """The claims table (a row per claim, a column per group) and its group columns. What limits
-    a claim is read in its deciding group (the pooled one where there is one), with the table's
+    a claim is read in its deciding group (the pooled one where it ran, else the first that ran), with the table's
     headroom to its ceilings there (`headroom`: {(table, group): text}) for a paper claim."""
     groups = list(dict.fromkeys(g for _, g, _ in verdicts if g))
     by_claim: dict[Claim, dict[str, Verdict]] = {}
@@ -87,7 +87,8 @@ def claims_rows(verdicts: list[tuple[Claim, str, Verdict]], paper: dict[Claim, V
         by_claim.setdefault(claim, {})[group] = verdict
     rows = []
     for claim, found in by_claim.items():
-        where = next((g for g in reversed(groups) if g in found and POOLED in g), None) \
+        ran = [g for g in groups if g in found and found[g].status != NOT_RUN]  # a group not run limits nothing
+        where = next((g for g in reversed(ran) if POOLED in g), None) or next(iter(ran), None) \
             or next((g for g in groups if g in found), None) or next(iter(found))
         why = limit(found[where])
         if why and not claim.control and (room := (headroom or {}).get((claim.table, where))):
