@@ -153,7 +153,7 @@ def test_bad_configs_and_wrong_image_size_raise():
     image, speed, command = inputs(2)
     with pytest.raises(SelfdError, match="32 x 64"):
         planner(small())(torch.cat([image, image], 2), speed, command)
-    for cfg in (small(kind="lbc"), small(backbone="resnet50"), small("cil", camera=None),
+    for cfg in (small(kind="lbc"), small(backbone="resnet101"), small("cil", camera=None),
                 small("cil", camera=Camera(2 * W, H))):
         with pytest.raises(SelfdError):
             build_planner(cfg)

@@ -192,7 +192,7 @@ def test_failed_stage_marks_its_cell_failed(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["+table=nope"], "error: unknown table 'nope'; known: all, architecture, closed_loop, harsh, harsh_statistics, hours"),
+    (["+table=nope"], "error: unknown table 'nope'; known: all, architecture, capacity, closed_loop, harsh, harsh_statistics, hours"),
     (["+table=architecture", "rows=[nope]"], "error: unknown row 'nope'; known: "),
     (["+table=architecture", "trian.epochs=1"], "error: unknown option 'trian.epochs'; known keys: "),
     (["+table=architecture", "train.epochz=1"], "error: unknown option 'train.epochz'; known keys under 'train'"),
