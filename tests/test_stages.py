@@ -300,3 +300,26 @@ def test_stage_log_lines_are_json(tmp_path):
     lines = Path(tmp_path, "stage_log.jsonl").read_text().splitlines()
     assert all({"stage", "key", "event", "pid", "time"} <= set(json.loads(line)) for line in lines)
     assert (cache.path(Node("toy", {"name": "j"}).ref) / MANIFEST).is_file()
+
+
+@stage("toy_copied_in", version="1")
+def toy_copied_in(config, inputs, out, ctx):
+    """While it computes, a complete entry of its own key appears (a cache copied in by hand)."""
+    final = out.with_name(out.name.removeprefix(".tmp-"))
+    final.mkdir()
+    (final / "value.txt").write_text("copied")
+    if config.get("complete"):  # else a copy still under way
+        (final / MANIFEST).write_text("{}")
+    (out / "value.txt").write_text("computed")
+
+
+def test_an_entry_copied_in_while_its_key_computes_is_kept_not_an_error(tmp_path):
+    cache = Cache(tmp_path)
+    node = Node("toy_copied_in", {"complete": True})
+    assert cache.ensure(node, CTX) is False
+    assert (cache.path(node.ref) / "value.txt").read_text() == "copied"
+    assert not cache.temp_dirs("toy_copied_in") and events(cache, "computed")[-1]["kept"]
+    half = Node("toy_copied_in", {"complete": False})
+    with pytest.raises(SelfdError, match="appeared, incomplete"):
+        cache.ensure(half, CTX)
+    assert not cache.complete(half.ref) and (tmp_path / "toy_copied_in" / f".tmp-{half.key}" / "value.txt").is_file()

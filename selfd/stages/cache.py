@@ -4,7 +4,9 @@ A node is computed in cache/<stage>/.tmp-<key>/ (a fixed name, so a resumable st
 a died attempt) while holding an exclusive fcntl lock on cache/<stage>/<key>.lock, so two
 workers never compute one key. It is finished by writing manifest.json last (with the result's
 digest and the runtime it ran with) and renaming the directory into place: an entry is
-complete iff its manifest exists, and anything else is recomputed, never read. Every start,
+complete iff its manifest exists, and anything else is recomputed, never read. A complete entry
+that appears under the key while it is computed (a cache copied in by hand, outside the lock) is
+kept and the computed copy dropped; an incomplete one is an error that keeps the result. Every start,
 hit and computation is appended to cache/stage_log.jsonl.
 
 Temp dirs: a failed attempt removes its own, unless the stage is resumable and the attempt
@@ -189,7 +191,15 @@ class Cache:
             if not (stage.resumable and holds_work(tmp)):
                 shutil.rmtree(tmp, ignore_errors=True)
             raise
-        os.rename(tmp, final)
+        try:
+            os.rename(tmp, final)
+        except OSError:  # an entry put there meanwhile outside the lock (a cache copied in): same key
+            if not self.complete(node.ref):
+                raise SelfdError(f"{final}: appeared, incomplete, while this key was computed; "
+                                 f"the result is kept in {tmp}") from None
+            shutil.rmtree(tmp, ignore_errors=True)  # the complete one there stays: readers may hold it
+            self.log(node, "computed", wall_s=round(wall, 3), peak_rss_mb=peak, kept="the entry already there")
+            return
         self.log(node, "computed", wall_s=round(wall, 3), peak_rss_mb=peak)
 
     def recompute(self, entry: Path, out: Path, ctx: StageContext | None = None) -> tuple[str, str]:
