@@ -25,6 +25,8 @@ def test_the_weakest_effect_decides_a_claim_over_several_targets():
 def test_what_limits_a_verdict_in_numbers():
     assert limit(_v(HOLDS, A)) == ""
     assert limit(_v(UNRESOLVED, B)) == "Waymo ADE: +2 % [-3, +7], ±5 points; about 6.2× the seeds × scenes to resolve it"
+    assert limit(_v(UNRESOLVED, Effect("Waymo ADE", -0.002, -0.16, 0.10))).endswith(
+        "an effect near 0 (over 100× the seeds × scenes to resolve it)")
     assert limit(_v(FAILS, Effect("nS-Boston ADE", 0.06, -0.01, 0.12, need="above +20%"))) == (
         "+6 % [-1, +12] on nS-Boston ADE; the claim needs above +20%")
     gate = _v(FAILS, Effect("nS-Boston ADE", 0.06, -0.01, 0.12, need="above +20%"))

@@ -37,8 +37,8 @@ def test_hours_curve_log_axis_ticks_at_the_hours_run_and_the_paper_range_marked(
         xs = [np.asarray(c.lines[0].get_xdata(), float) for c in ax.containers]  # each target's error-bar line
         assert len(xs) == 2 and not np.allclose(xs[0], xs[1])  # two targets' error bars side by side
     legend = fig.legends[0]
-    assert [t.get_text() for t in legend.get_texts()] == ["Argoverse (smoke, synthetic world 0)", "Waymo (smoke, synthetic world 0)",
-                                                          "paper's range (10-100 h)"]
+    assert [t.get_text() for t in legend.get_texts()] == ["Argoverse", "Waymo", "paper's range (10-100 h)"]
+    assert legend.get_title().get_text() == "smoke, synthetic world 0"  # every line's group, said once
     fig.canvas.draw()
     box = legend.get_window_extent()
     assert all(box.y1 <= ax.get_window_extent().y0 for ax in fig.axes)  # below every panel, not over data

@@ -112,10 +112,15 @@ def test_the_capacity_curve_draws_a_line_per_backbone_and_target(tmp_path):
     runs = _capacity_runs({"resnet18_w16": -0.02, "resnet18_w32": -0.08})
     fig = hours_figure(runs, metrics=("ade",), series="backbone")
     labels = fig.axes[0].get_legend_handles_labels()[1]
+    assert fig.legends[0].get_title().get_text() == "smoke, synthetic world 0"
+    bare = hours_figure(runs, metrics=("ade",), paper=(), series="backbone")  # a table not the paper's
+    assert not [p for p in bare.axes[0].patches if "paper's range" in p.get_label()] and bare.axes[0].get_xlim()[1] < 20
     assert sorted(label for label in labels if label.startswith("Waymo")) == [
-        "Waymo (smoke, synthetic world 0, resnet18_w16)", "Waymo (smoke, synthetic world 0, resnet18_w32)"]
+        "Waymo (resnet18_w16)", "Waymo (resnet18_w32)"]
     variant = runs.assign(report_row=runs["tags.row"].where(runs["tags.backbone"] == "resnet18_w16", "other (x=1)"))
-    labels = hours_figure(variant, metrics=("ade",), series="backbone").axes[0].get_legend_handles_labels()[1]
-    assert [label for label in labels if label.startswith("Waymo")] == ["Waymo (smoke, synthetic world 0, resnet18_w16)"]
+    fig = hours_figure(variant, metrics=("ade",), series="backbone")  # the variants' runs left out: one backbone
+    labels = fig.axes[0].get_legend_handles_labels()[1]
+    assert [label for label in labels if label.startswith("Waymo")] == ["Waymo"]
+    assert fig.legends[0].get_title().get_text() == "smoke, synthetic world 0, resnet18_w16"
     with pytest.raises(SelfdError, match="no runs with a backbone tag"):
         hours_figure(runs.drop(columns="tags.backbone"), series="backbone")

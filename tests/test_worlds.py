@@ -91,4 +91,5 @@ def test_the_hours_curve_draws_each_world(tmp_path):
     from selfd.report.aggregate import resolve_variants
     fig = hours_figure(resolve_variants(runs, BY_NAME["hours"])[0], paper=(10.0, 100.0))  # as the report draws it
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
-    assert "nS-Singapore (laptop, synthetic world 0)" in labels and "nS-Singapore (laptop, synthetic world 1)" in labels
+    assert "nS-Singapore (synthetic world 0)" in labels and "nS-Singapore (synthetic world 1)" in labels
+    assert fig.legends[0].get_title().get_text() == "laptop"  # what every line shares, said once

@@ -95,7 +95,7 @@ def table_figure(spec: TableSpec, uri: str, runs: pd.DataFrame, db_ids: set[str]
         return None, False
     path = out / figure.file
     if figure.kind == "hours_curve":
-        hours = paper_hours(spec, paper)
+        hours = paper_hours(spec, paper) if spec.paper_key else ()  # a table not the paper's shades no range
 
         def curve():
             try:

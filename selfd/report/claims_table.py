@@ -17,6 +17,7 @@ from selfd.report.paired import TableData
 from selfd.report.paper import paper_cells
 
 LIMIT = 100.0  # the figure's x range, ± (an effect beyond it is cut at the edge)
+MAX_NEED = 100.0  # beyond this many times the seeds × scenes, "what limits it" calls the effect near 0
 COLOURS = {HOLDS: "tab:green", FAILS: "tab:red", UNRESOLVED: "tab:grey", NOT_RUN: "white"}
 
 
@@ -64,7 +65,8 @@ def limit(v: Verdict) -> str:
     if math.isnan(half) or not half:
         return f"no interval on {e.where}"
     need = max((half / abs(e.gain)) ** 2, 1.0) if e.gain else math.inf
-    more = f"about {need:.1f}× the seeds × scenes to resolve it" if math.isfinite(need) else "no effect to resolve"
+    more = (f"about {need:.1f}× the seeds × scenes to resolve it" if need <= MAX_NEED else
+            f"an effect near 0 (over {MAX_NEED:g}× the seeds × scenes to resolve it)")
     spread = f"±{100 * half:.0f} points" if e.unit == "%" else f"±{half:.0f} pts"
     return f"{e.where}: {effect_text(e)}, {spread}; {more}"
 

@@ -33,12 +33,13 @@ def paper_hours(spec: TableSpec | None = None, paper: dict | None = None) -> tup
     return float(low), float(high)
 
 
-def hours_axis(ax, hours: list[float], paper: tuple[float, float]) -> None:
-    """Log x axis: ticks at the hours run only, the paper's range shaded, both in view."""
+def hours_axis(ax, hours: list[float], paper: tuple[float, float] | tuple[()]) -> None:
+    """Log x axis: ticks at the hours run only, the paper's range (where given) shaded, both in view."""
     from matplotlib.ticker import FixedLocator, NullLocator
     ax.set_xscale("log")
-    ax.axvspan(*paper, color="0.85", alpha=0.5, lw=0, zorder=0, label=f"paper's range ({paper[0]:g}-{paper[1]:g} h)")
-    ax.set_xlim(min(min(hours), paper[0]) / 1.4, max(max(hours), paper[1]) * 1.4)
+    if paper:
+        ax.axvspan(*paper, color="0.85", alpha=0.5, lw=0, zorder=0, label=f"paper's range ({paper[0]:g}-{paper[1]:g} h)")
+    ax.set_xlim(min(hours + list(paper[:1])) / 1.4, max(hours + list(paper[1:])) * 1.4)
     ax.xaxis.set_major_locator(FixedLocator(hours))
     ax.xaxis.set_minor_locator(NullLocator())
     ax.set_xticklabels([f"{h:g}" for h in hours])
@@ -77,11 +78,20 @@ def _series_stats(long: pd.DataFrame) -> pd.DataFrame:
     return pd.concat(parts, ignore_index=True) if parts else summarize(long).assign(series="")
 
 
+def _legend_names(groups: list[tuple]) -> tuple[dict[tuple, str], str]:
+    """Each line group's (profile, data, series) label without the parts every group shares,
+    and those shared parts (the legend's title)."""
+    shared = [i for i in range(len(groups[0])) if len({g[i] for g in groups}) == 1]
+    names = {g: ", ".join(v for i, v in enumerate(g) if i not in shared and v) for g in groups}
+    return names, ", ".join(groups[0][i] for i in shared if groups[0][i])
+
+
 def hours_figure(runs: pd.DataFrame, metrics=("ade", "fde"), subset: str = "all",
-                 paper: tuple[float, float] | None = None, series: str = ""):
+                 paper: tuple[float, float] | tuple[()] | None = None, series: str = ""):
     """The figure: one panel per metric, one line per target (and per value of the run tag
     `series`, where given: the capacity curve's backbones), error bars the std over seeds, each
-    line's log-linear fit behind it; one legend, below the panels (never over the data)."""
+    line's log-linear fit behind it; one legend, below the panels (never over the data), titled
+    with what every line shares. `paper`: the range shaded (default: Fig. 7's; () for none)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -96,6 +106,7 @@ def hours_figure(runs: pd.DataFrame, metrics=("ade", "fde"), subset: str = "all"
         lines = list(stats[stats["metric"] == metric].groupby(["target", "profile", "data", "series"]))
         targets = sorted({t for (t, *_), _ in lines})
         groups = sorted({tuple(g) for (_, *g), _ in lines})
+        names, shared = _legend_names(groups)
         for i, ((target, *group), curve) in enumerate(lines):
             curve = curve.sort_values("row")
             x = curve["row"].to_numpy(float) * 10 ** (_DODGE * (i - (len(lines) - 1) / 2))
@@ -103,23 +114,24 @@ def hours_figure(runs: pd.DataFrame, metrics=("ade", "fde"), subset: str = "all"
             colour = f"C{targets.index(target)}"
             ax.errorbar(x, curve["mean"], yerr=curve["std"].fillna(0.0), marker=_MARKERS[g % len(_MARKERS)],
                         ls=_LINES[g % len(_LINES)], color=colour, ms=4, capsize=3,
-                        label=f"{DATASET_LABELS.get(target, target)} ({', '.join(filter(None, group))})")
+                        label=DATASET_LABELS.get(target, target) + (f" ({n})" if (n := names[tuple(group)]) else ""))
             _fit_line(ax, curve["row"].to_numpy(float), curve["mean"].to_numpy(float), colour)
-        hours_axis(ax, hours, paper or paper_hours())
+        hours_axis(ax, hours, paper_hours() if paper is None else paper)
         ax.set_ylabel(f"{METRIC_LABELS.get(metric, metric)} (m)")
         ax.grid(alpha=0.3, which="major")
     handles, labels = axes[0][0].get_legend_handles_labels()
     last = sorted(range(len(labels)), key=lambda i: labels[i].startswith("paper's range"))  # the lines, then the range
     handles, labels = [handles[i] for i in last], [labels[i] for i in last]
     ncol = 4 if len(labels) <= 4 else 3
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), ncol), fontsize=8, frameon=False)
-    rows = int(np.ceil(len(labels) / ncol))
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), ncol), fontsize=8, frameon=False,
+               title=shared or None, title_fontsize=8)
+    rows = int(np.ceil(len(labels) / ncol)) + bool(shared)
     fig.tight_layout(rect=(0, 0.04 + 0.07 * rows, 1, 1))
     return fig
 
 
 def plot_hours_curve(runs: pd.DataFrame, path: str | Path, metrics=("ade", "fde"), subset: str = "all",
-                     paper: tuple[float, float] | None = None, series: str = "") -> Path:
+                     paper: tuple[float, float] | tuple[()] | None = None, series: str = "") -> Path:
     """hours_figure as a PNG at `path` (runs without an hours tag are left out); returns the path."""
     import matplotlib.pyplot as plt
     try:
