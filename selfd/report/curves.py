@@ -102,11 +102,11 @@ def hours_figure(runs: pd.DataFrame, metrics=("ade", "fde"), subset: str = "all"
         raise SelfdError(f"no runs with an hours tag and {'/'.join(metrics)} metrics to plot")
     hours = sorted(float(h) for h in stats["row"].unique())
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.5 * len(metrics), 3.6), squeeze=False)
+    groups = sorted(set(stats[["profile", "data", "series"]].itertuples(index=False, name=None)))
+    names, shared = _legend_names(groups)  # one naming for every panel: a line's marker is its group's
     for ax, metric in zip(axes[0], metrics):
         lines = list(stats[stats["metric"] == metric].groupby(["target", "profile", "data", "series"]))
         targets = sorted({t for (t, *_), _ in lines})
-        groups = sorted({tuple(g) for (_, *g), _ in lines})
-        names, shared = _legend_names(groups)
         for i, ((target, *group), curve) in enumerate(lines):
             curve = curve.sort_values("row")
             x = curve["row"].to_numpy(float) * 10 ** (_DODGE * (i - (len(lines) - 1) / 2))
