@@ -1,9 +1,9 @@
 # Capacity (beyond the paper, issue 28): the Fig. 7 recipe (fine-tuned SelfD, what-if uniform,
 # nS-Boston source) at the profile's three hours of web video, with the profile's planner
 # (resnet18_w16 at the laptop profile) and a wider one (resnet18_w32: twice its base width, ~2.2x
-# the FLOPs): the paper leaves "larger network capacity" to future study (Sec. 4.5, beside Fig. 7). The width is the
-# whole recipe's (teacher, student pre-training and fine-tuning), as a user would set
-# profile.backbone. The narrow rows are Fig. 7's hours_low/mid/high trainings (the same stage
+# the FLOPs): the paper leaves "larger network capacity" to future study (Sec. 4.5, beside Fig. 7).
+# The wider backbone is `wider` per profile name; the width is the whole recipe's (teacher,
+# student pre-training and fine-tuning), as a user would set profile.backbone. The narrow rows are Fig. 7's hours_low/mid/high trainings (the same stage
 # keys: cached). Each run is tagged with its hours and backbone: the figure's x axis and its lines.
 name: capacity
 title: Error vs Hours of Web Video at Two Planner Widths

@@ -20,9 +20,8 @@ BY_HOURS = TableSpec("hours curve", row_field="hours")  # a curve's points: the 
 
 def paper_hours(spec: TableSpec | None = None, paper: dict | None = None) -> tuple[float, float]:
     """The hours range of the paper's figure (paper_tables.yaml) of the table `spec`, by default
-    (and for a table that is not the paper's: the capacity curve) the project's paper table whose
-    figure is the hours curve (Fig. 7)."""
-    if spec is None or not spec.paper_key:
+    the project's paper table whose figure is the hours curve (Fig. 7)."""
+    if spec is None:
         spec = next((s for s in project_specs() if s.figure and s.figure.kind == "hours_curve" and s.paper_key),
                     BY_HOURS)
     entry = ((load_paper() if paper is None else paper).get(spec.paper_key) or {}).get("hours")

@@ -36,7 +36,7 @@ def seed_slopes(long: pd.DataFrame, target: str, metric: str = "ade", subset: st
     return slopes
 
 
-def over_seeds(long: pd.DataFrame, target: str, metric: str = "ade", subset: str = "all", low: float = 0.0,
+def seed_fit(long: pd.DataFrame, target: str, metric: str = "ade", subset: str = "all", low: float = 0.0,
                high: float = math.inf) -> tuple[tuple[float, float, float], int, str] | None:
     """((slope, lo, hi), n, "seeds"): the mean of seed_slopes with its t interval, or None."""
     slopes = seed_slopes(long, target, metric, subset, low, high)
@@ -50,7 +50,7 @@ def decade_slope(data, target: str, metric: str = "ade", subset: str = "all", lo
         per_world = [statistics.mean(s) for w in data.worlds
                      if w.long is not None and (s := seed_slopes(w.long, target, metric, subset, low, high))]
         return (t_interval(per_world)[:3], len(per_world), "worlds") if per_world else None
-    return None if data.long is None else over_seeds(data.long, target, metric, subset, low, high)
+    return None if data.long is None else seed_fit(data.long, target, metric, subset, low, high)
 
 
 def _level(long: pd.DataFrame, target: str, metric: str = "ade", subset: str = "all") -> float | None:
@@ -105,7 +105,7 @@ def series_slopes_section(runs: pd.DataFrame, series: str, metric: str = "ade") 
     for (profile, data), group in long.groupby(["profile", "data"], sort=True):
         values = sorted(set(group["series"]))
         parts = {v: group[group["series"] == v] for v in values}
-        body = [[DATASET_LABELS.get(t, t)] + [_cell(over_seeds(parts[v], t, metric), _level(parts[v], t, metric))
+        body = [[DATASET_LABELS.get(t, t)] + [_cell(seed_fit(parts[v], t, metric), _level(parts[v], t, metric))
                                               for v in values] for t in sorted(set(group["target"]))]
         hours = sorted(set(group["row"].astype(float)))
         out.append(md_section(

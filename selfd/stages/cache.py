@@ -6,8 +6,8 @@ workers never compute one key. It is finished by writing manifest.json last (wit
 digest and the runtime it ran with) and renaming the directory into place: an entry is
 complete iff its manifest exists, and anything else is recomputed, never read. A complete entry
 that appears under the key while it is computed (a cache copied in by hand, outside the lock) is
-kept and the computed copy dropped; an incomplete one is an error that keeps the result. Every start,
-hit and computation is appended to cache/stage_log.jsonl.
+kept and the computed copy dropped; an incomplete one is an error that keeps the result. Every
+start, hit and computation is appended to cache/stage_log.jsonl.
 
 Temp dirs: a failed attempt removes its own, unless the stage is resumable and the attempt
 left something to resume from (train's last.pt). A temp dir records its owner (pid, host) in
@@ -191,6 +191,7 @@ class Cache:
             if not (stage.resumable and holds_work(tmp)):
                 shutil.rmtree(tmp, ignore_errors=True)
             raise
+        kept = {}
         try:
             os.rename(tmp, final)
         except OSError:  # an entry put there meanwhile outside the lock (a cache copied in): same key
@@ -198,9 +199,8 @@ class Cache:
                 raise SelfdError(f"{final}: appeared, incomplete, while this key was computed; "
                                  f"the result is kept in {tmp}") from None
             shutil.rmtree(tmp, ignore_errors=True)  # the complete one there stays: readers may hold it
-            self.log(node, "computed", wall_s=round(wall, 3), peak_rss_mb=peak, kept="the entry already there")
-            return
-        self.log(node, "computed", wall_s=round(wall, 3), peak_rss_mb=peak)
+            kept = {"kept": "the entry already there"}
+        self.log(node, "computed", wall_s=round(wall, 3), peak_rss_mb=peak, **kept)
 
     def recompute(self, entry: Path, out: Path, ctx: StageContext | None = None) -> tuple[str, str]:
         """Compute a complete entry again into `out` from its recorded config and inputs, with
