@@ -193,6 +193,13 @@ def test_setting_notes_state_the_recipes_departures_from_the_paper():
     assert len(departures(ours.assign(**{"tags.stage.evaluate.waymo": ["k"]}))) == 3
 
 
+def test_the_setting_lists_a_knobs_numeric_values_in_order():
+    from selfd.report.render import setting_details
+    runs = pd.DataFrame({"params.profile.web_hours": ["10.0", "1.0", "3.0", "100.0"],
+                         "params.profile.backbone": ["resnet18_w16", "resnet18", "resnet18", "resnet18"]})
+    assert setting_details(runs) == "profile.backbone=resnet18|resnet18_w16, profile.web_hours=1.0|3.0|10.0|100.0"
+
+
 def test_a_note_says_when_the_runs_stages_came_from_several_cpus():
     from selfd.report.render import cpu_note, setting_notes
     one = pd.DataFrame({"tags.stage_cpus": ["AMD EPYC (AVX512)", "AMD EPYC (AVX512),unknown", None]})

@@ -104,9 +104,17 @@ def setting_details(runs: pd.DataFrame, skip: tuple[str, ...] = CLOSED_LOOP_KNOB
     keys = [k for k in keys if not k.startswith(tuple(skip))]
     found = []
     for key in keys[:10]:
-        values = sorted(map(str, runs[f"params.{key}"].dropna().unique()))
+        values = sorted(map(str, runs[f"params.{key}"].dropna().unique()), key=_numeric_first)
         found.append(f"{key}={'|'.join(values)}")
     return ", ".join(found)
+
+
+def _numeric_first(value: str) -> tuple:
+    """Sort key: numbers by value (1.0 < 3.0 < 10.0), then other strings by text."""
+    try:
+        return (0, float(value), value)
+    except ValueError:
+        return (1, 0.0, value)
 
 
 def _values(runs: pd.DataFrame, key: str) -> set[str]:
