@@ -100,9 +100,10 @@ def hours_figure(runs: pd.DataFrame, metrics=("ade", "fde"), subset: str = "all"
     if stats.empty:
         raise SelfdError(f"no runs with an hours tag and {'/'.join(metrics)} metrics to plot")
     hours = sorted(float(h) for h in stats["row"].unique())
-    fig, axes = plt.subplots(1, len(metrics), figsize=(4.5 * len(metrics), 3.6), squeeze=False)
     groups = sorted(set(stats[["profile", "data", "series"]].itertuples(index=False, name=None)))
     names, shared = _legend_names(groups)  # one naming for every panel: a line's marker is its group's
+    # constrained layout puts the legend below the panels, in the height added for its rows (below)
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.5 * len(metrics), 3.2), squeeze=False, layout="constrained")
     for ax, metric in zip(axes[0], metrics):
         lines = list(stats[stats["metric"] == metric].groupby(["target", "profile", "data", "series"]))
         targets = sorted({t for (t, *_), _ in lines})
@@ -122,10 +123,9 @@ def hours_figure(runs: pd.DataFrame, metrics=("ade", "fde"), subset: str = "all"
     last = sorted(range(len(labels)), key=lambda i: labels[i].startswith("paper's range"))  # the lines, then the range
     handles, labels = [handles[i] for i in last], [labels[i] for i in last]
     ncol = 4 if len(labels) <= 4 else 3
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), ncol), fontsize=8, frameon=False,
-               title=shared or None, title_fontsize=8)
-    rows = int(np.ceil(len(labels) / ncol)) + bool(shared)
-    fig.tight_layout(rect=(0, 0.04 + 0.07 * rows, 1, 1))
+    fig.set_figheight(3.2 + 0.2 * (int(np.ceil(len(labels) / ncol)) + bool(shared)))
+    fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), ncol), fontsize=8,
+               frameon=False, title=shared or None, title_fontsize=8)
     return fig
 
 
