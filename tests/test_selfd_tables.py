@@ -10,6 +10,7 @@ from test_sweep import SMOKE, count, runs
 from selfd.report.build import build_report
 from selfd.report.table_conf import load_spec
 from selfd.stages import Cache
+from selfd.train.checkpoint import load_checkpoint
 from selfd.sweep.cells import expand
 
 TABLES = ("pseudo_labeling", "harsh", "iterations", "hours", "initial_dataset")
@@ -141,6 +142,33 @@ def test_pretraining_epochs_are_sized_by_frames_not_labels(smoke_sweeps):
     frames = json.loads((cache.path(cell.plan.nodes["label.1"].ref) / "metrics.json").read_text())["all"]["frames"]
     profile = cell.config["profile"]
     assert history["steps"] == -(-profile["epochs"] * frames // profile["batch_size"])
+
+
+def test_a_killed_pretraining_resumes_from_its_last_frames_sized_epoch(smoke_sweeps, tmp_path, monkeypatch):
+    """Pre-training is one long loop epoch (S labels a frame): it writes last.pt after each
+    frames-sized epoch, and a run killed after one resumes to the uninterrupted run's weights."""
+    import selfd.stages.train as train_module
+    from selfd.stages.registry import STAGES, StageContext
+    from test_train import FailAt
+    _, root = smoke_sweeps
+    cache = Cache(root / "cache")
+    node = next(c for c in _cells("pseudo_labeling") if c.row == "pretrained_whatif_uniform").plan.nodes["pretrain.1"]
+    config = json.loads(json.dumps(node.config))
+    config["train"]["epochs"] = 2  # smoke's one epoch would leave nothing between its ends
+    inputs = {k: cache.path(ref) for k, ref in node.inputs.items()}
+    frames = json.loads((inputs["labels"] / "metrics.json").read_text())["all"]["frames"]
+    epoch = -(-frames // config["train"]["batch_size"])
+    whole = config | {"train": config["train"] | {"checkpoint_every_steps": 10**6}}  # no save mid-run
+    run = STAGES["train"].run  # seeded from the config, as the cache runs it
+    run(whole, inputs, tmp_path / "whole", StageContext(threads=1))
+    real = train_module.train
+    monkeypatch.setattr(train_module, "train", lambda *a, **k: real(*a, **k, hooks=[FailAt(epoch + 1)]))
+    with pytest.raises(RuntimeError, match=f"step {epoch + 1}"):
+        run(config, inputs, tmp_path / "cut", StageContext(threads=1))
+    assert load_checkpoint(tmp_path / "cut" / "last.pt")["step"] == epoch
+    monkeypatch.setattr(train_module, "train", real)
+    run(config, inputs, tmp_path / "cut", StageContext(threads=1))
+    assert train_module.weights_digest(tmp_path / "cut") == train_module.weights_digest(tmp_path / "whole")
 
 
 def test_table_times_counts_a_stage_shared_by_tables_once(smoke_sweeps):

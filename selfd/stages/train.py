@@ -8,7 +8,9 @@ selfd/evaluate/suites.py) whose camera the cil baseline projects with (None othe
   "labels", "frames"    a label entry and the prepare entry it labelled: pre-training on the
                         pseudo-labels. An epoch is sized by the frames, not the labels (S
                         queries per frame would make it S times longer): the run stops after
-                        epochs x frames / batch steps, each a shuffled draw of labels;
+                        epochs x frames / batch steps, each a shuffled draw of labels,
+                        with last.pt after each frames / batch of them (so a killed
+                        pre-training resumes) unless checkpoint_every_steps says otherwise;
 plus optional "init" (a train entry whose weights it starts from).
 Output: model.pt, planner.json (what load_planner needs), history.json (with the weights'
 digest, which identifies the result: selfd-cache verify). The stage is resumable: a died attempt
@@ -101,9 +103,13 @@ def training_data(config: dict, inputs: dict[str, Path], tcfg: TrainConfig, pcfg
         frames = open_store(inputs["frames"])
         check_input_size(frames, pcfg)
         data = PseudoLabelDataset(frames, Path(inputs["labels"]) / LABELS)
-        steps = math.ceil(tcfg.epochs * len(np.unique(data.labels.frames)) / tcfg.batch_size)
+        n = len(np.unique(data.labels.frames))
+        steps = math.ceil(tcfg.epochs * n / tcfg.batch_size)
         steps = steps if tcfg.max_steps is None else min(steps, tcfg.max_steps)
-        return data, dataclasses.replace(tcfg, max_steps=steps), planner_loss, loss
+        epoch = math.ceil(n / tcfg.batch_size)
+        # the loop sees one long epoch of S x frames labels: last.pt after each frames-sized one instead
+        every = tcfg.checkpoint_every_steps or epoch
+        return data, dataclasses.replace(tcfg, max_steps=steps, checkpoint_every_steps=every), planner_loss, loss
     store = open_store(inputs["data"])
     check_input_size(store, pcfg)
     if "fixmatch" in config:
