@@ -10,8 +10,8 @@ from test_sweep import SMOKE, count, runs
 from selfd.report.build import build_report
 from selfd.report.table_conf import load_spec
 from selfd.stages import Cache
-from selfd.train.checkpoint import load_checkpoint
 from selfd.sweep.cells import expand
+from selfd.train.checkpoint import load_checkpoint
 
 TABLES = ("pseudo_labeling", "harsh", "iterations", "hours", "initial_dataset")
 # Tables 4/8 run the same recipe from each of three labelled sources: one source (Waymo, the rig
